@@ -1,0 +1,199 @@
+"""Transport: one TCP connection carrying lockstep command → state exchanges.
+
+Either side may listen. The original cabinet application *connects to* a listening workstation, so
+the client listens by default; the emulator daemon listens instead, and the client connects to it.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import socket
+import threading
+import time
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+
+from .errors import LinkClosed, LinkError, LinkTimeout, PeerRefused
+from .protocol import Codec
+
+__all__ = ["Link", "read_exactly", "PeerFilter"]
+
+log = logging.getLogger("libiiwa.link")
+
+
+class PeerFilter:
+    """An allow-list of peer addresses (single hosts or networks, IPv4 or IPv6). Empty allows all."""
+
+    def __init__(self, allowed: Optional[Iterable[str]] = None) -> None:
+        self.networks = tuple(ipaddress.ip_network(str(a), strict=False) for a in (allowed or ()))
+
+    def __bool__(self) -> bool:
+        return bool(self.networks)
+
+    def allows(self, address: str) -> bool:
+        if not self.networks:
+            return True
+        ip = ipaddress.ip_address(address.split("%")[0])
+        if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+            ip = ip.ipv4_mapped
+        return any(ip.version == net.version and ip in net for net in self.networks)
+
+
+def read_exactly(sock: socket.socket, size: int, deadline: Optional[float] = None) -> bytes:
+    """Read exactly ``size`` bytes: TCP may deliver a frame in any number of pieces.
+
+    Raises LinkClosed on end of stream and LinkTimeout when ``deadline`` (a time.monotonic()
+    value) passes first.
+    """
+    buffer = bytearray(size)
+    view = memoryview(buffer)
+    received = 0
+    while received < size:
+        if deadline is not None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame")
+            sock.settimeout(remaining)
+        try:
+            count = sock.recv_into(view[received:], size - received)
+        except socket.timeout:
+            raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame") from None
+        except OSError as error:
+            raise LinkClosed(f"connection failed after {received} of {size} bytes: {error}") from error
+        if count == 0:
+            where = "between frames" if received == 0 else f"mid-frame, after {received} of {size} bytes"
+            raise LinkClosed(f"peer closed the connection {where}")
+        received += count
+    return bytes(buffer)
+
+
+def _tune(sock: socket.socket) -> None:
+    # Frames are tiny and strictly request/response: Nagle plus delayed ACK would add ~40 ms.
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+class Link:
+    """A connected socket with exact framing, a lock per exchange, and timeouts.
+
+    After any transport failure the link is closed for good: a late or partial reply could
+    otherwise be mistaken for the answer to the next request.
+    """
+
+    def __init__(self, sock: socket.socket, codec: Codec, timeout: Optional[float] = None,
+                 peer: Optional[Sequence] = None) -> None:
+        _tune(sock)
+        self._sock: Optional[socket.socket] = sock
+        self.codec = codec
+        self.timeout = timeout
+        self.peer = tuple(peer) if peer else None
+        self._lock = threading.Lock()
+        self._closed_reason: Optional[str] = None
+        self._close_requested: Optional[str] = None   # set by close() before it wakes a waiting exchange
+
+    # -- opening ------------------------------------------------------------------------------
+
+    @classmethod
+    def listen(cls, ip: str, port: int, codec: Codec, *, allowed_peers: Optional[Iterable[str]] = None,
+               accept_timeout: Optional[float] = None, timeout: Optional[float] = None) -> "Link":
+        """Bind, wait for one peer (skipping any not on the allow-list), and stop listening."""
+        peers = PeerFilter(allowed_peers)
+        family = socket.AF_INET6 if ":" in ip else socket.AF_INET
+        server = socket.socket(family, socket.SOCK_STREAM)
+        try:
+            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            server.bind((ip, port))
+            server.listen(1)
+            deadline = None if accept_timeout is None else time.monotonic() + accept_timeout
+            log.info("waiting for the cabinet on %s:%d", ip, port)
+            while True:
+                if deadline is not None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        raise LinkTimeout(f"no cabinet connected to {ip}:{port} within {accept_timeout} s")
+                    server.settimeout(remaining)
+                try:
+                    sock, address = server.accept()
+                except socket.timeout:
+                    continue
+                if peers.allows(address[0]):
+                    log.info("cabinet connected from %s:%d", address[0], address[1])
+                    return cls(sock, codec, timeout, address)
+                log.warning("refused a connection from %s: not on the allow-list", address[0])
+                sock.close()
+        finally:
+            server.close()
+
+    @classmethod
+    def connect(cls, host: str, port: int, codec: Codec, *, connect_timeout: Optional[float] = 10.0,
+                timeout: Optional[float] = None, retry_interval: float = 0.1) -> "Link":
+        """Dial a listening peer, retrying until ``connect_timeout`` (None: forever)."""
+        deadline = None if connect_timeout is None else time.monotonic() + connect_timeout
+        while True:
+            remaining = None if deadline is None else max(0.05, deadline - time.monotonic())
+            try:
+                sock = socket.create_connection((host, port), timeout=remaining)
+                sock.settimeout(None)
+                return cls(sock, codec, timeout, sock.getpeername())
+            except OSError as error:
+                if deadline is not None and time.monotonic() >= deadline:
+                    raise LinkTimeout(f"could not connect to {host}:{port} within {connect_timeout} s: "
+                                      f"{error}") from error
+                time.sleep(retry_interval)
+
+    # -- exchanging ---------------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._sock is None
+
+    def exchange(self, command: np.ndarray, timeout: Optional[float] = ...) -> np.ndarray:
+        """Send one command frame and return the decoded state frame that answers it."""
+        frame = self.codec.encode_command(command)
+        limit = self.timeout if timeout is ... else timeout
+        with self._lock:
+            sock = self._sock
+            if sock is None:
+                raise LinkClosed(f"the link is closed ({self._closed_reason})")
+            try:
+                sock.settimeout(limit)
+                try:
+                    sock.sendall(frame)
+                except socket.timeout:
+                    raise LinkTimeout("timed out sending a command frame") from None
+                except OSError as error:
+                    raise LinkClosed(f"sending failed: {error}") from error
+                deadline = None if limit is None else time.monotonic() + limit
+                reply = read_exactly(sock, self.codec.state_size, deadline)
+            except LinkError as error:
+                requested = self._close_requested
+                if requested is not None:  # woken by close(): say so, not "the peer closed"
+                    self._close_locked(requested)
+                    raise LinkClosed(f"the link was closed while waiting for a reply ({requested})") from error
+                self._close_locked(str(error))
+                raise
+        return self.codec.decode_state(reply)
+
+    def close(self, reason: str = "closed by the user") -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        # Shut down before taking the lock: it wakes a thread blocked on a long synchronous reply.
+        self._close_requested = reason
+        try:
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        with self._lock:
+            self._close_locked(reason)
+
+    def _close_locked(self, reason: str) -> None:
+        if self._sock is not None:
+            try:
+                self._sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            self._sock.close()
+            self._sock = None
+            self._closed_reason = reason
