@@ -1,0 +1,175 @@
+"""The controller's model of the iiwa: Pinocchio on the URDF files in this folder.
+
+The emulated cabinet uses this model the way a real Sunrise cabinet uses its own: for forward
+kinematics, Jacobians, gravity and inverse dynamics, and for inverse kinematics of Cartesian
+motions. The MuJoCo plant (`cabinet_emulator.world`) loads the very same URDF file.
+
+Conventions: SI units (m, rad, N, Nm); poses are (position (3,), rotation matrix (3, 3)) of a
+frame in the robot's base frame; Jacobians are LOCAL_WORLD_ALIGNED (the frame origin's linear
+velocity and the angular velocity, both expressed in the base frame), rows linear xyz then
+angular xyz.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["RobotModel", "ARMATURE"]
+
+_HERE = pathlib.Path(__file__).resolve().parent
+
+# Reflected rotor inertia per joint (kg m^2). URDF cannot carry it, so it lives here and World
+# copies it into MuJoCo. Neither KUKA nor the public models give a value; 0.1 is an
+# order-of-magnitude stand-in for a small motor behind a ~1:100+ harmonic drive, part of which a
+# torque-controlled joint hides anyway. It also keeps the light wrist (link_7 Izz = 0.001) from
+# being numerically stiff at a 1 ms step.
+ARMATURE = 0.1
+
+# Joint accelerations (rad/s^2). iiwa14: drake's values (measured, Larsen 2019, table B.1).
+# iiwa7: nothing is published; the iiwa14 values are reused as a stand-in (lighter links, but
+# also lower torque limits), not as a specification.
+_A_MAX = {
+    "iiwa14": (8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72),
+    "iiwa7": (8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72),
+}
+# No jerk limit is published. 10 x a_max reaches full acceleration in 0.1 s, about the
+# bandwidth of a position-controlled joint carrying its own link inertia.
+_JERK_PER_ACCEL = 10.0
+# Largest joint change of one IK iteration (rad).
+_MAX_IK_STEP = 0.5
+
+
+class RobotModel:
+    """Kinematics and rigid-body dynamics of one iiwa, with an optional TCP offset.
+
+    One instance keeps one `pinocchio.Data` and reuses it, so it is not thread-safe: give each
+    thread its own RobotModel (construction takes a few milliseconds).
+    """
+
+    def __init__(self, robot: str = "iiwa14"):
+        if robot not in _A_MAX:
+            raise ValueError(f"unknown robot {robot!r}; known: {sorted(_A_MAX)}")
+        self.name = robot
+        self.urdf_path = _HERE / f"{robot}.urdf"
+        model = pin.buildModelFromUrdf(str(self.urdf_path))
+        model.armature = np.full(model.nv, ARMATURE)
+        self.armature = model.armature.copy()
+        self.joint_names = tuple(model.names[1:])
+        self.q_min = model.lowerPositionLimit.copy()
+        self.q_max = model.upperPositionLimit.copy()
+        self.v_max = model.velocityLimit.copy()
+        self.tau_max = model.effortLimit.copy()
+        self.a_max = np.array(_A_MAX[robot], dtype=float)
+        self.j_max = _JERK_PER_ACCEL * self.a_max
+
+        self._flange = model.getFrameId("flange")
+        flange = model.frames[self._flange]
+        # The TCP is a frame of its own so Pinocchio computes its pose and Jacobian directly;
+        # set_tool only moves its placement.
+        self._tcp = model.addFrame(
+            pin.Frame("tcp", flange.parentJoint, self._flange, flange.placement, pin.FrameType.OP_FRAME)
+        )
+        self._flange_in_joint = pin.SE3(flange.placement)
+        self._T_flange_tcp = np.eye(4)
+        self.pin_model = model
+        self._data = model.createData()
+        self._eye6 = np.eye(6)
+        self.last_ik_iterations = 0
+        # Pinocchio versions differ on whether crba fills the lower triangle; check once.
+        M = pin.crba(model, self._data, np.full(model.nq, 0.5))
+        self._crba_fills_lower = bool(np.array_equal(M, M.T))
+
+    # ---------------------------------------------------------------- tool
+    def set_tool(self, T_flange_tcp: np.ndarray | None) -> None:
+        """Set the TCP as a 4x4 homogeneous transform from the flange (None = the flange)."""
+        T = np.eye(4) if T_flange_tcp is None else np.array(T_flange_tcp, dtype=float)
+        if T.shape != (4, 4):
+            raise ValueError("T_flange_tcp must be a 4x4 homogeneous transform")
+        R = T[:3, :3]
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+            raise ValueError("T_flange_tcp rotation is not a proper rotation matrix")
+        self._T_flange_tcp = T
+        self.pin_model.frames[self._tcp].placement = self._flange_in_joint * pin.SE3(R, T[:3, 3])
+
+    @property
+    def T_flange_tcp(self) -> np.ndarray:
+        return self._T_flange_tcp.copy()
+
+    # ---------------------------------------------------------------- kinematics
+    def _frame_pose(self, q, frame_id):
+        pin.forwardKinematics(self.pin_model, self._data, q)
+        oMf = pin.updateFramePlacement(self.pin_model, self._data, frame_id)
+        return oMf.translation.copy(), oMf.rotation.copy()
+
+    def flange_pose(self, q):
+        return self._frame_pose(q, self._flange)
+
+    def tcp_pose(self, q):
+        return self._frame_pose(q, self._tcp)
+
+    def jacobian(self, q) -> np.ndarray:
+        """(6, 7) Jacobian of the TCP origin, LOCAL_WORLD_ALIGNED."""
+        return pin.computeFrameJacobian(self.pin_model, self._data, q, self._tcp, pin.LOCAL_WORLD_ALIGNED)
+
+    def within_limits(self, q) -> bool:
+        q = np.asarray(q)
+        return bool(np.all(q >= self.q_min) and np.all(q <= self.q_max))
+
+    # ---------------------------------------------------------------- dynamics
+    def gravity(self, q) -> np.ndarray:
+        return pin.computeGeneralizedGravity(self.pin_model, self._data, q).copy()
+
+    def mass_matrix(self, q) -> np.ndarray:
+        M = pin.crba(self.pin_model, self._data, q)
+        if self._crba_fills_lower:
+            return M.copy()
+        return np.triu(M) + np.triu(M, 1).T
+
+    def rnea(self, q, v, a) -> np.ndarray:
+        return pin.rnea(self.pin_model, self._data, q, v, a).copy()
+
+    def nonlinear_effects(self, q, v) -> np.ndarray:
+        return pin.nonLinearEffects(self.pin_model, self._data, q, v).copy()
+
+    # ---------------------------------------------------------------- inverse kinematics
+    def ik(self, p, R, q_seed, *, position_tolerance=1e-6, rotation_tolerance=1e-6, max_iterations=100):
+        """Joint angles placing the TCP at (p, R), or None if not reached within tolerance.
+
+        Damped least squares on the SE(3) error log6(T_current⁻¹ T_target) with the TCP's LOCAL
+        Jacobian, kept inside [q_min, q_max]. The damping grows with the error and steps are
+        capped, so far from the goal the iteration stays tame and near it convergence is
+        quadratic: from a seed one control tick away it takes one iteration.
+        `last_ik_iterations` records how many Jacobian steps the last call took.
+        """
+        model, data, tcp = self.pin_model, self._data, self._tcp
+        target = pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float))
+        q = np.minimum(np.maximum(np.asarray(q_seed, dtype=float), self.q_min), self.q_max)
+        tol_p2, tol_r2 = position_tolerance**2, rotation_tolerance**2
+        for it in range(max_iterations + 1):
+            pin.computeJointJacobians(model, data, q)  # forward kinematics and all joint Jacobians
+            error = pin.updateFramePlacement(model, data, tcp).actInv(target)
+            twist = pin.log6(error).vector
+            # |translation of T_cur⁻¹ T_target| is the position error, |ω| the rotation angle.
+            ep2 = float(np.dot(error.translation, error.translation))
+            er2 = float(np.dot(twist[3:], twist[3:]))
+            if ep2 <= tol_p2 and er2 <= tol_r2:
+                self.last_ik_iterations = it
+                return q
+            if it == max_iterations:
+                break
+            J = pin.getFrameJacobian(model, data, tcp, pin.LOCAL)
+            # Error-proportional damping (Levenberg-Marquardt after Sugihara 2011) plus a small
+            # floor that bounds steps near singularities.
+            damping = 1e-10 + 0.1 * (ep2 + er2)
+            dq = J.T @ np.linalg.solve(J @ J.T + damping * self._eye6, twist)
+            step = np.abs(dq).max()
+            if step > _MAX_IK_STEP:  # keep the linearisation valid far from the goal
+                dq *= _MAX_IK_STEP / step
+            q += dq
+            np.maximum(q, self.q_min, out=q)
+            np.minimum(q, self.q_max, out=q)
+        self.last_ik_iterations = max_iterations
+        return None

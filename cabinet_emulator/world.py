@@ -1,0 +1,297 @@
+"""The emulator's physical plant: the iiwa in MuJoCo, on a scene, under joint torques and pushes.
+
+World loads the same URDF file as `RobotModel` (so the controller's model and the plant agree to
+rounding), adds what URDF cannot say (armature, actuators, contact settings, the scene) and
+integrates one step per call. It knows nothing about control, trajectories or the protocol.
+
+Timing: after `step`, `q`/`qd`/`time` are the integrated state, while `qdd`,
+`external_torque()` and the flange wrench describe the step just taken, i.e. the forces and the
+configuration at its start (one step, 1 ms, earlier). That is what a 1 kHz torque-sensing
+controller has at hand too.
+
+Sign conventions: forces and torques are the ones the environment exerts *on the robot*.
+`external_torque()[i] > 0` means the environment pushes joint i in its positive direction.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from cabinet_emulator.model import RobotModel
+
+__all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
+
+# Contact settings from contact-physics-findings.md: the stiffest time constant that is stable at
+# a 1 ms step (0.002 s, critically damped) keeps penetration to ~10 um, and margin 0 because
+# margins add up and squeeze tight clearances.
+CONTACT_SOLREF = (0.002, 1.0)
+CONTACT_MARGIN = 0.0
+CONTACT_CONDIM = 3
+CONTACT_FRICTION = (0.6, 0.005, 0.0001)  # sliding mu of metal/plastic on a work surface
+
+# Damped pseudo-inverse of the flange Jacobian transpose (m^2 / rad^2 scale of J Jᵀ, whose
+# eigenvalues are 0.01 to 10 away from singularities): exact to ~1e-7 relative there, bounded
+# near singularities, where a joint-torque-based estimate is poor on a real robot as well.
+_WRENCH_DAMPING = 1e-8
+
+# The real wrist cannot strike link_5 with its flange anywhere in A6's ±120°, but the simple
+# cylinders of link_5 and link_7 overlap beyond |q6| ≈ 100° (14 % of random configurations).
+# Sampling 3000 random configurations shows no other spurious self-contact, so every other
+# self-contact is a real collision and is kept.
+_SELF_EXCLUDES = [(5, 7)]
+
+_FIRST_CONTACT_TYPE = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS)  # contact types sort last
+
+
+def apply_contact_settings(geom) -> None:
+    geom.solref = CONTACT_SOLREF
+    geom.margin = CONTACT_MARGIN
+    geom.condim = CONTACT_CONDIM
+    geom.friction = CONTACT_FRICTION
+
+
+def static_box(spec: mujoco.MjSpec, name: str, center, half_size, rgba=(0.6, 0.6, 0.6, 1.0)):
+    """A rigid box fixed to the world, with the standard contact settings."""
+    geom = spec.worldbody.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(map(float, center)),
+        size=list(map(float, half_size)), rgba=list(rgba),
+    )
+    apply_contact_settings(geom)
+    return geom
+
+
+# ------------------------------------------------------------------------------------ scenes
+SCENES: dict[str, Callable[..., None]] = {}
+
+
+def register_scene(name: str):
+    """Register `builder(spec, **options)` that adds a scene's geometry to an MjSpec."""
+    def decorate(builder):
+        SCENES[name] = builder
+        return builder
+    return decorate
+
+
+@register_scene("none")
+def _scene_none(spec: mujoco.MjSpec) -> None:
+    pass
+
+
+@register_scene("table")
+def _scene_table(spec: mujoco.MjSpec, *, table_half_size=(0.8, 0.8), table_thickness=0.05) -> None:
+    """A table top whose upper surface is the plane z = 0 the base stands on."""
+    hx, hy = table_half_size
+    static_box(spec, "table", (0.0, 0.0, -table_thickness / 2), (hx, hy, table_thickness / 2),
+               rgba=(0.55, 0.45, 0.35, 1.0))
+    spec.add_exclude(bodyname1="world", bodyname2="iiwa_link_0")
+
+
+@register_scene("wall")
+def _scene_wall(spec: mujoco.MjSpec, *, wall_center=(0.8, 0.0, 0.4), wall_half_size=(0.05, 0.6, 0.4),
+                **table_options) -> None:
+    """The table plus a rigid block to press on; by default its face is the plane x = 0.75 m."""
+    _scene_table(spec, **table_options)
+    static_box(spec, "wall", wall_center, wall_half_size, rgba=(0.5, 0.55, 0.6, 1.0))
+
+
+# ------------------------------------------------------------------------------------- world
+class World:
+    """MuJoCo plant of one arm on a scene. Not thread-safe: one thread owns it.
+
+    `timestep` above 1 ms makes MuJoCo soften the contacts (solref must be >= 2 timesteps).
+    `scene_options` go to the scene's builder (see SCENES).
+    """
+
+    def __init__(self, model: RobotModel, scene: str = "table", timestep: float = 1e-3, **scene_options):
+        if scene not in SCENES:
+            raise ValueError(f"unknown scene {scene!r}; known: {sorted(SCENES)}")
+        self.robot = model
+        self.scene = scene
+        spec = mujoco.MjSpec.from_file(str(model.urdf_path))
+        spec.compiler.fusestatic = False  # keep link_0 and the flange as bodies
+        spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+        spec.compiler.balanceinertia = False
+        spec.option.timestep = timestep
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+
+        for geom in spec.geoms:
+            apply_contact_settings(geom)
+        for joint, armature in zip(model.joint_names, model.armature):
+            spec.joint(joint).armature = float(armature)
+        for joint, tau in zip(model.joint_names, model.tau_max):
+            actuator = spec.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            actuator.set_to_motor()
+            actuator.ctrllimited = actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            actuator.ctrlrange = actuator.forcerange = [-float(tau), float(tau)]
+        # link_0 is welded to the world, which disables MuJoCo's parent-child contact filter.
+        spec.add_exclude(bodyname1="iiwa_link_0", bodyname2="iiwa_link_1")
+        for i, j in _SELF_EXCLUDES:
+            spec.add_exclude(bodyname1=f"iiwa_link_{i}", bodyname2=f"iiwa_link_{j}")
+        SCENES[scene](spec, **scene_options)
+
+        self.spec = spec
+        self.mj_model = m = spec.compile()
+        self.mj_data = mujoco.MjData(m)
+        self._scratch = mujoco.MjData(m)  # for kinematics off the simulated state
+
+        joints = [m.joint(name).id for name in model.joint_names]
+        self._qadr = m.jnt_qposadr[joints].copy()
+        self._dof = m.jnt_dofadr[joints].copy()
+        self._act = np.array([m.actuator(name).id for name in model.joint_names])
+        self._flange = m.body("flange").id
+        # Bodies carried by the last joint: where a tool and its sensor would sit.
+        self._tool_side = {m.body("iiwa_link_7").id, self._flange}
+        self._tau_max = model.tau_max.copy()
+
+        self._pushes: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
+        self._qfrc_push = np.zeros(m.nv)
+        self._qfrc_contact = np.zeros(m.nv)
+        self._jac = np.zeros((6, m.nv))
+        self._wrench_damping = _WRENCH_DAMPING * np.eye(6)
+        self._contact_force = np.zeros(6)
+        self.reset(np.zeros(len(joints)))
+
+    # --------------------------------------------------------------------------- state
+    @property
+    def time(self) -> float:
+        return float(self.mj_data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.mj_data.qpos[self._qadr].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.mj_data.qvel[self._dof].copy()
+
+    @property
+    def qdd(self) -> np.ndarray:
+        """Joint acceleration of the last step (rad/s²)."""
+        return self.mj_data.qacc[self._dof].copy()
+
+    @property
+    def applied_torque(self) -> np.ndarray:
+        """Motor torque actually applied in the last step, after clipping (Nm)."""
+        return self.mj_data.actuator_force[self._act].copy()
+
+    def reset(self, q, qd=None) -> None:
+        """Restart at time 0 in (q, qd) with no motor torque. Pushes are kept."""
+        m, d = self.mj_model, self.mj_data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qadr] = q
+        d.qvel[self._dof] = 0.0 if qd is None else qd
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        self._apply_pushes()
+        mujoco.mj_forward(m, d)
+        self._record_contact_torque()
+
+    # --------------------------------------------------------------------------- stepping
+    def step(self, tau) -> None:
+        """Advance one timestep under joint torques `tau` (Nm), clipped to ±tau_max."""
+        m, d = self.mj_model, self.mj_data
+        d.ctrl[self._act] = np.clip(tau, -self._tau_max, self._tau_max)
+        # Split step so pushes are mapped with this step's kinematics, not the previous one's.
+        mujoco.mj_step1(m, d)
+        self._apply_pushes()
+        mujoco.mj_step2(m, d)
+        self._record_contact_torque()
+
+    def _apply_pushes(self) -> None:
+        d = self.mj_data
+        d.qfrc_applied[:] = 0.0
+        for body, force, torque, local_point in self._pushes:
+            point = d.xpos[body] if local_point is None else d.xpos[body] + d.xmat[body].reshape(3, 3) @ local_point
+            mujoco.mj_applyFT(self.mj_model, d, force, torque, point, body, d.qfrc_applied)
+        self._qfrc_push[:] = d.qfrc_applied
+
+    def _record_contact_torque(self) -> None:
+        # Only contact rows of the constraint force: joint-limit (and any friction-loss) rows
+        # are the robot's own mechanics, not the environment.
+        m, d = self.mj_model, self.mj_data
+        if d.ncon == 0:
+            self._qfrc_contact[:] = 0.0
+            return
+        force = d.efc_force.copy()
+        force[d.efc_type < _FIRST_CONTACT_TYPE] = 0.0
+        mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
+
+    # --------------------------------------------------------------------------- pushes
+    def push(self, body: str, wrench, point=None) -> None:
+        """Apply a persistent wrench (force N, torque Nm; world frame) to a body until cleared.
+
+        `point` is a world point at the time of the call (default: the body's frame origin); it
+        is then carried with the body, while the wrench keeps its world direction.
+        """
+        m = self.mj_model
+        body_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        if body_id < 0:
+            raise KeyError(f"no body named {body!r}")
+        wrench = np.array(wrench, dtype=float).reshape(6)
+        local = None
+        if point is not None:
+            s = self._scratch
+            s.qpos[:] = self.mj_data.qpos
+            mujoco.mj_kinematics(m, s)
+            local = s.xmat[body_id].reshape(3, 3).T @ (np.asarray(point, dtype=float) - s.xpos[body_id])
+        self._pushes.append((body_id, wrench[:3].copy(), wrench[3:].copy(), local))
+
+    def clear_pushes(self) -> None:
+        self._pushes.clear()
+
+    # --------------------------------------------------------------------------- sensing
+    def external_torque(self) -> np.ndarray:
+        """Joint torques (Nm) exerted on the arm by contacts and pushes in the last step.
+
+        What KUKA's getExternalTorque estimates (measured minus model): joint-limit forces,
+        damping and the motor torque are excluded. Positive = pushes the joint positively.
+        """
+        return (self._qfrc_contact + self._qfrc_push)[self._dof]
+
+    def _flange_jacobian(self) -> np.ndarray:
+        mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
+        return self._jac[:, self._dof]
+
+    def _to_flange_frame(self, wrench_world: np.ndarray) -> np.ndarray:
+        R = self.mj_data.xmat[self._flange].reshape(3, 3)
+        return np.concatenate((R.T @ wrench_world[:3], R.T @ wrench_world[3:]))
+
+    def flange_wrench(self) -> np.ndarray:
+        """Force (N) and torque (Nm) of the environment on the robot at the flange origin, in
+        the flange frame, as a joint-torque-sensing arm estimates it: the wrench w at the flange
+        that best explains external_torque() = Jᵀ w (damped least squares)."""
+        J = self._flange_jacobian()
+        w = np.linalg.solve(J @ J.T + self._wrench_damping, J @ self.external_torque())
+        return self._to_flange_frame(w)
+
+    def flange_wrench_true(self) -> np.ndarray:
+        """The actual resultant of contact and push forces on the tool side (link_7, flange),
+        about the flange origin, in the flange frame. Equal to flange_wrench() when every
+        external force acts there; forces on other links appear only in the estimate."""
+        m, d = self.mj_model, self.mj_data
+        origin = d.xpos[self._flange]
+        total = np.zeros(6)
+        for i in range(d.ncon):
+            contact = d.contact[i]
+            b1, b2 = m.geom_bodyid[contact.geom[0]], m.geom_bodyid[contact.geom[1]]
+            # mj_contactForce gives the force of geom1 on geom2, in the contact frame.
+            sign = 1.0 if b2 in self._tool_side else (-1.0 if b1 in self._tool_side else 0.0)
+            if sign == 0.0 or (b1 in self._tool_side and b2 in self._tool_side):
+                continue
+            mujoco.mj_contactForce(m, d, i, self._contact_force)
+            frame = contact.frame.reshape(3, 3)
+            force = sign * frame.T @ self._contact_force[:3]
+            torque = sign * frame.T @ self._contact_force[3:]
+            total[:3] += force
+            total[3:] += np.cross(contact.pos - origin, force) + torque
+        for body, force, torque, local_point in self._pushes:
+            if body not in self._tool_side:
+                continue
+            point = d.xpos[body] if local_point is None else d.xpos[body] + d.xmat[body].reshape(3, 3) @ local_point
+            total[:3] += force
+            total[3:] += np.cross(point - origin, force) + torque
+        return self._to_flange_frame(total)

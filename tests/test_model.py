@@ -1,0 +1,182 @@
+"""RobotModel against the published iiwa tables (reference B.1, B.2) and against itself."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cabinet_emulator.model import RobotModel
+
+# Table B.2: standard DH, theta_i = q_i, a_i = 0.
+DH_ALPHA = np.array([-1, 1, 1, -1, -1, 1, 0]) * np.pi / 2
+DH_D = {
+    "iiwa14": np.array([0.36, 0, 0.42, 0, 0.40, 0, 0.126]),
+    "iiwa7": np.array([0.34, 0, 0.40, 0, 0.40, 0, 0.126]),
+}
+FLANGE_HEIGHT = {"iiwa14": 1.306, "iiwa7": 1.266}
+ROBOTS = ["iiwa14", "iiwa7"]
+
+
+def dh_flange(q, d):
+    T = np.eye(4)
+    for theta, di, alpha in zip(q, d, DH_ALPHA):
+        ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+        T = T @ np.array([[ct, -st * ca, st * sa, 0.0],
+                          [st, ct * ca, -ct * sa, 0.0],
+                          [0.0, sa, ca, di],
+                          [0.0, 0.0, 0.0, 1.0]])
+    return T
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def robot(request):
+    return RobotModel(request.param)
+
+
+def random_q(robot, rng, n, shrink=1.0):
+    return rng.uniform(shrink * robot.q_min, shrink * robot.q_max, size=(n, 7))
+
+
+def test_flange_at_zero_is_on_the_base_axis_with_identity_rotation(robot):
+    p, R = robot.flange_pose(np.zeros(7))
+    np.testing.assert_allclose(p, [0, 0, FLANGE_HEIGHT[robot.name]], atol=1e-12)
+    np.testing.assert_allclose(R, np.eye(3), atol=1e-12)
+
+
+def test_limits_match_table_b1():
+    deg = np.deg2rad
+    m14, m7 = RobotModel("iiwa14"), RobotModel("iiwa7")
+    for m in (m14, m7):
+        assert m.joint_names == tuple(f"iiwa_joint_{i}" for i in range(1, 8))
+        np.testing.assert_allclose(m.q_max, deg([170, 120, 170, 120, 170, 120, 175]), rtol=1e-12)
+        np.testing.assert_allclose(m.q_min, -m.q_max)
+        for a in (m.q_min, m.q_max, m.v_max, m.tau_max, m.a_max, m.j_max):
+            assert a.shape == (7,) and a.dtype == np.float64
+        assert np.all(m.j_max > m.a_max)
+    np.testing.assert_allclose(m14.v_max, deg([85, 85, 100, 75, 130, 135, 135]), rtol=1e-12)
+    np.testing.assert_allclose(m7.v_max, deg([98, 98, 100, 130, 140, 180, 180]), rtol=1e-12)
+    np.testing.assert_allclose(m14.tau_max, [320, 320, 176, 176, 110, 40, 40])
+    np.testing.assert_allclose(m7.tau_max, [176, 176, 110, 110, 110, 40, 40])
+    np.testing.assert_allclose(m14.a_max, [8.57, 8.57, 8.74, 11.36, 12.23, 15.72, 15.72])
+
+
+def test_total_mass_matches_the_chosen_tables():
+    # iiwa14: drake variant incl. its 5 kg base; iiwa7: lbr_stack, normalised to 23.9 kg.
+    for name, mass in (("iiwa14", 30.61), ("iiwa7", 23.9)):
+        model = RobotModel(name).pin_model
+        assert sum(inertia.mass for inertia in model.inertias) == pytest.approx(mass, abs=1e-5)
+
+
+def test_fk_matches_published_dh_table(robot):
+    rng = np.random.default_rng(1)
+    for q in random_q(robot, rng, 200):
+        p, R = robot.flange_pose(q)
+        T = dh_flange(q, DH_D[robot.name])
+        np.testing.assert_allclose(p, T[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(R, T[:3, :3], atol=1e-9)
+
+
+def make_tool():
+    T = np.eye(4)
+    T[:3, :3] = pin.rpy.rpyToMatrix(0.3, -0.2, 0.5)
+    T[:3, 3] = [0.02, -0.03, 0.15]
+    return T
+
+
+def test_tool_offset_composes_with_the_flange():
+    m = RobotModel()
+    T = make_tool()
+    m.set_tool(T)
+    q = np.array([0.4, -0.7, 0.3, 1.1, -0.5, 0.8, 1.9])
+    pf, Rf = m.flange_pose(q)
+    p, R = m.tcp_pose(q)
+    np.testing.assert_allclose(p, pf + Rf @ T[:3, 3], atol=1e-14)
+    np.testing.assert_allclose(R, Rf @ T[:3, :3], atol=1e-14)
+    np.testing.assert_array_equal(m.T_flange_tcp, T)
+    m.set_tool(None)
+    np.testing.assert_allclose(m.tcp_pose(q)[0], pf, atol=1e-15)
+    with pytest.raises(ValueError):
+        m.set_tool(np.eye(3))
+    with pytest.raises(ValueError):
+        m.set_tool(np.diag([1.0, 1.0, -1.0, 1.0]))
+
+
+def test_jacobian_matches_finite_differences():
+    m = RobotModel()
+    m.set_tool(make_tool())
+    rng = np.random.default_rng(2)
+    h = 1e-6  # central differences: truncation ~h^2, rounding ~1e-16/h, both far below 1e-7
+    for q in random_q(m, rng, 20):
+        J = m.jacobian(q)
+        assert J.shape == (6, 7)
+        p0, R0 = m.tcp_pose(q)
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = h
+            (pp, Rp), (pm, Rm) = m.tcp_pose(q + dq), m.tcp_pose(q - dq)
+            np.testing.assert_allclose(J[:3, i], (pp - pm) / (2 * h), atol=1e-7)
+            omega = (pin.log3(Rp @ R0.T) - pin.log3(Rm @ R0.T)) / (2 * h)
+            np.testing.assert_allclose(J[3:, i], omega, atol=1e-7)
+
+
+def test_dynamics_are_mutually_consistent():
+    m = RobotModel()
+    rng = np.random.default_rng(3)
+    for q in random_q(m, rng, 20):
+        v, a = rng.normal(size=7), rng.normal(size=7)
+        M = m.mass_matrix(q)
+        np.testing.assert_array_equal(M, M.T)
+        assert np.all(np.linalg.eigvalsh(M) > 0)
+        assert np.all(np.diag(M) >= m.armature)
+        np.testing.assert_allclose(m.rnea(q, np.zeros(7), np.zeros(7)), m.gravity(q), atol=1e-12)
+        np.testing.assert_allclose(m.rnea(q, v, a), M @ a + m.nonlinear_effects(q, v), atol=1e-10)
+
+
+def test_hot_calls_return_independent_arrays():
+    m = RobotModel()
+    g1 = m.gravity(np.zeros(7))
+    m.gravity(np.full(7, 0.5))
+    np.testing.assert_allclose(g1, m.gravity(np.zeros(7)))
+
+
+def test_ik_round_trips_reachable_poses():
+    m = RobotModel()
+    m.set_tool(make_tool())
+    rng = np.random.default_rng(4)
+    for q in random_q(m, rng, 100, shrink=0.9):
+        p, R = m.tcp_pose(q)
+        seed = q + rng.normal(0.0, 0.1, 7)
+        sol = m.ik(p, R, seed)
+        assert sol is not None
+        assert m.within_limits(sol)
+        p2, R2 = m.tcp_pose(sol)
+        assert np.linalg.norm(p2 - p) <= 1e-6
+        assert np.linalg.norm(pin.log3(R2 @ R.T)) <= 1e-6
+
+
+def test_ik_from_the_previous_tick_takes_one_or_two_iterations():
+    # A Cartesian path at 1 m/s moves the target 1 mm per 1 ms tick.
+    m = RobotModel()
+    q = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
+    p, R = m.tcp_pose(q)
+    for k in range(1, 200):
+        q = m.ik(p + [0.0, 1e-3 * k, -0.5e-3 * k], R, q, position_tolerance=1e-7)
+        assert q is not None and m.last_ik_iterations <= 2
+
+
+def test_ik_reports_unreachable_poses():
+    m = RobotModel()
+    assert m.ik(np.array([2.0, 0.0, 0.5]), np.eye(3), np.zeros(7), max_iterations=50) is None
+
+
+def test_within_limits():
+    m = RobotModel()
+    assert m.within_limits(np.zeros(7))
+    assert m.within_limits(m.q_max)
+    q = np.zeros(7)
+    q[3] = m.q_max[3] + 1e-6
+    assert not m.within_limits(q)
+
+
+def test_unknown_robot_is_refused():
+    with pytest.raises(ValueError):
+        RobotModel("iiwa99")
