@@ -1,0 +1,395 @@
+"""The Sunrise application's state machine: settings, validation, error codes, command dispatch and
+the state frame. No sockets here: ``handle(command) -> state`` takes and returns the 8 and 38 values.
+
+Where the original application crashes, hangs or silently mangles a value, this one refuses the
+command (status 0 and an error code) and keeps serving; protocol.md lists every such deviation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from typing import Callable, Dict, Optional, Sequence
+
+import numpy as np
+
+from libiiwa.protocol import (
+    STATE_LENGTH, Command, CommunicationMode, ControlInterface, ControlMode, Error, ExecutionType,
+    MotionType, StateIndex,
+)
+from libiiwa.transforms import abc_to_matrix, matrix_to_abc
+
+from .arm import Arm
+from .clock import make_clock
+from .conditions import Conditions
+from .model import RobotModel
+from .parameters import parameter_handlers
+from .motion import CartesianLimits, JointLimits, MotionError, lin_rel_goal
+from .settings import Settings
+from .refusals import Refused, check_finite, check_index, check_range
+from .world import World
+
+__all__ = ["Cabinet", "Refused", "DEFAULT_HOME"]
+
+log = logging.getLogger("cabinet_emulator.cabinet")
+
+#: Where the emulated arm starts: elbow and wrist bent, away from the stretched-out singularity.
+DEFAULT_HOME = np.radians([0.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0])
+
+# Commands that stop and reset any running motion before anything else, valid or not (as the original).
+STOPPING = frozenset({Command.STOP, Command.SET_FORCE_CONDITION, Command.SET_JOINT_TORQUE_CONDITION,
+                      Command.SET_COMMUNICATION_MODE, Command.SET_CONTROL_INTERFACE,
+                      Command.SET_MOTION_TYPE, Command.SET_CONTROL_MODE, Command.SET_EXECUTION_TYPE,
+                      Command.SET_TOOL})
+
+# A synchronous motion that has not ended this long after its planned duration counts as failed.
+SYNC_MARGIN = 30.0  # s of simulated time
+
+NOT_EMULATED = {
+    ControlMode.JOINT_IMPEDANCE: "joint impedance",
+    ControlMode.CARTESIAN_IMPEDANCE: "Cartesian impedance",
+    ControlMode.CARTESIAN_SINE_IMPEDANCE: "Cartesian sine impedance",
+}
+
+
+class Cabinet:
+    """The emulated cabinet application on a simulated arm.
+
+    ``clock`` is "realtime", "fast" or "manual" (then ``advance(seconds)`` moves time on).
+    ``tools`` maps the tool list of the real application: a sequence of (name, 4×4 flange→TCP
+    transform in metres); 400 with index i attaches tools[i].
+    """
+
+    def __init__(self, robot: str = "iiwa14", scene: str = "table", clock: str = "manual",
+                 timestep: float = 1e-3, tools: Sequence = (), home: Optional[Sequence[float]] = None,
+                 scene_options: Optional[dict] = None) -> None:
+        self.lock = threading.RLock()
+        self.model = RobotModel(robot)
+        self.world = World(self.model, scene=scene, timestep=timestep, **(scene_options or {}))
+        self.home = np.array(DEFAULT_HOME if home is None else home, dtype=np.float64)
+        self.world.reset(self.home)
+        self.arm = Arm(self.model, self.world)
+        self.arm.on_motion_error = self._motion_failed
+        self.conditions = Conditions()
+        self.arm.monitors.append(lambda arm: self.conditions.any_enabled and self.conditions.check(self.world))
+        self.tools = [(str(name), np.asarray(transform, dtype=np.float64)) for name, transform in tools]
+        self.settings = Settings()
+        self.clock = make_clock(clock, self.arm.tick, timestep, self.lock)
+        self._handlers: Dict[int, Callable[[np.ndarray], Optional[float]]] = self._dispatch_table()
+        self.last_refusal = ""
+
+    # -- life cycle -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self.clock.start()
+
+    def close(self) -> None:
+        self.clock.stop()
+
+    def advance(self, seconds: float) -> int:
+        """Manual clock only: simulate ``seconds`` more."""
+        if not hasattr(self.clock, "advance"):
+            raise RuntimeError(f"advance() needs the manual clock, this cabinet runs the {self.clock.name} clock")
+        return self.clock.advance(seconds)
+
+    def new_session(self) -> None:
+        """A new peer: the application starts afresh (defaults, no conditions, no tool, no motion);
+        the arm stays where it is."""
+        with self.lock:
+            self.arm.stop()
+            self.arm.broken = False
+            self.settings = Settings()
+            self.conditions.reset()
+            self.model.set_tool(None)
+
+    def peer_lost(self) -> None:
+        """The peer vanished: stop the arm, as the real application ends (and brakes) then."""
+        with self.lock:
+            self.arm.stop()
+
+    # -- the protocol ---------------------------------------------------------------------------
+
+    def handle(self, command: np.ndarray, abort: Optional[Callable[[], bool]] = None) -> np.ndarray:
+        """Process one 8-value command and return the 38-value state after it.
+
+        ``abort`` is polled while a synchronous motion runs (e.g. "has the peer gone?")."""
+        command = np.asarray(command, dtype=np.float64)
+        with self.lock:
+            status, wait = self._process(command)
+        if wait is not None:
+            status = self._finish_synchronous(wait, abort)
+        with self.lock:
+            return self.state_frame(status)
+
+    def _process(self, command: np.ndarray):
+        code = command[0]
+        if not math.isfinite(code) or code == 0:
+            return False, None            # a poll (or a code that is no number) answers status 0
+        if code < 0:
+            # The original application ends on a negative code; refuse it and keep serving instead.
+            return self._refuse(Refused(Error.VALUE_ERROR, f"negative command code {code}")), None
+        rounded = round(code)
+        handler = self._handlers.get(rounded)
+        if handler is None:
+            log.warning("unknown command code %s", code)
+            self.last_refusal = f"unknown command code {code}"
+            return False, None            # as the original: status 0, last error unchanged
+        if rounded in STOPPING:
+            self.arm.stop()
+            self.arm.broken = False
+        try:
+            wait = handler(command[1:])
+        except Refused as refusal:
+            return self._refuse(refusal), None
+        except Exception as error:  # a bug must never take the daemon down
+            log.exception("command %d failed unexpectedly", rounded)
+            return self._refuse(Refused(Error.VALUE_ERROR, f"internal error: {error}")), None
+        return True, wait
+
+    def _refuse(self, refusal: Refused) -> bool:
+        log.info("refused: %s", refusal)
+        self.last_refusal = str(refusal)
+        if refusal.error is not None:
+            self.settings.last_error = refusal.error
+        return False
+
+    def _finish_synchronous(self, duration: float, abort) -> bool:
+        if self.clock.wait_for(lambda: not self.arm.motion_active, duration + SYNC_MARGIN, abort):
+            return True
+        with self.lock:
+            self.arm.stop()
+            self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
+            self.last_refusal = "synchronous motion did not end (peer gone or motion stuck)"
+        return False
+
+    def _motion_failed(self, message: str) -> None:
+        self.settings.last_error = Error.ASYNCHRONOUS_MOTION_ERROR
+        self.last_refusal = message
+
+    def state_frame(self, status: bool) -> np.ndarray:
+        world, arm = self.world, self.arm
+        frame = np.zeros(STATE_LENGTH)
+        i = StateIndex
+        frame[i.STATUS] = 1.0 if status else 0.0
+        frame[i.JOINT_POSITION] = world.q
+        frame[i.JOINT_VELOCITY] = world.qd
+        frame[i.JOINT_TORQUE] = world.external_torque()
+        position, rotation = arm.tcp_pose()
+        frame[i.CARTESIAN_POSITION] = position * 1000.0
+        frame[i.CARTESIAN_ORIENTATION] = matrix_to_abc(rotation)
+        frame[28:34] = world.flange_wrench()
+        frame[i.LAST_ERROR] = int(self.settings.last_error)
+        frame[i.HAS_FIRED_CONDITION] = 1.0 if arm.broken else 0.0
+        frame[i.IS_READY_TO_MOVE] = 1.0
+        frame[i.HAS_ACTIVE_MOTION] = 1.0 if arm.motion_active else 0.0
+        return frame
+
+    # -- dispatch -------------------------------------------------------------------------------
+
+    def _dispatch_table(self):
+        c = Command
+        table = {
+            c.STOP: lambda a: None,
+            c.JOINT_POSITION: self._joint_position,
+            c.CARTESIAN_POSE: self._cartesian_pose,
+            c.CIRCULAR_MOTION: self._circular_motion,
+            c.SET_DESIRED_JOINT_VELOCITY_REL: self._setter("joint_velocity_rel", 0.0, 1.0, low_open=True),
+            c.SET_DESIRED_JOINT_ACCELERATION_REL: self._setter("joint_acceleration_rel", 0.0, 1.0, low_open=True),
+            c.SET_DESIRED_JOINT_JERK_REL: self._setter("joint_jerk_rel", 0.0, 1.0, low_open=True),
+            c.SET_DESIRED_CARTESIAN_VELOCITY: self._setter("cartesian_velocity", 0.0, low_open=True),
+            c.SET_DESIRED_CARTESIAN_ACCELERATION: self._setter("cartesian_acceleration", 0.0, low_open=True),
+            c.SET_DESIRED_CARTESIAN_JERK: self._setter("cartesian_jerk", 0.0, low_open=True),
+            c.SET_FORCE_CONDITION: self._force_condition,
+            c.SET_JOINT_TORQUE_CONDITION: self._joint_torque_condition,
+            c.SET_COMMUNICATION_MODE: self._communication_mode,
+            c.SET_CONTROL_INTERFACE: self._control_interface,
+            c.SET_MOTION_TYPE: self._enum_setter("motion_type", MotionType),
+            c.SET_CONTROL_MODE: self._control_mode,
+            c.SET_EXECUTION_TYPE: self._enum_setter("execution_type", ExecutionType),
+            c.SET_TOOL: self._tool,
+        }
+        table.update(parameter_handlers(lambda: self.settings))
+        return {int(code): handler for code, handler in table.items()}
+
+    # -- settings -------------------------------------------------------------------------------
+
+    def _setter(self, name: str, low: float, high: float = math.inf, low_open: bool = False):
+        def handler(args):
+            value = float(check_range(args[0], name.replace("_", " "), low, high, low_open)[0])
+            setattr(self.settings, name, value)
+        return handler
+
+    def _enum_setter(self, name: str, enumeration):
+        def handler(args):
+            setattr(self.settings, name, self._member(args[0], enumeration))
+        return handler
+
+    @staticmethod
+    def _member(value: float, enumeration, refused=()):
+        try:
+            if not math.isfinite(value) or value != round(value):
+                raise ValueError
+            member = enumeration(int(value))
+        except ValueError:
+            raise Refused(Error.VALUE_ERROR, f"{value} is not a {enumeration.__name__}") from None
+        if member in refused:
+            raise Refused(Error.VALUE_ERROR, f"{member.name} is not available")
+        return member
+
+    def _communication_mode(self, args):
+        # Periodical mode deadlocks the original link; refuse it rather than hang.
+        self.settings.communication_mode = self._member(
+            args[0], CommunicationMode, refused=(CommunicationMode.PERIODICAL,))
+
+    def _control_interface(self, args):
+        self.settings.control_interface = self._member(args[0], ControlInterface, refused=(ControlInterface.FRI,))
+
+    def _control_mode(self, args):
+        mode = self._member(args[0], ControlMode)
+        if mode in NOT_EMULATED and not self._compliance_available():
+            raise Refused(Error.INVALID_CONFIGURATION_ERROR, f"{NOT_EMULATED[mode]} is not emulated yet")
+        self.settings.control_mode = mode
+
+    def _compliance_available(self) -> bool:
+        return False
+
+    def _tool(self, args):
+        value = args[0]
+        if not math.isfinite(value):
+            raise Refused(Error.VALUE_ERROR, f"tool index {value} is not a number")
+        index = int(round(value))
+        names = [name for name, _ in self.tools] or [""]   # an empty list reads as one unnamed tool
+        if index >= len(names):
+            raise Refused(Error.VALUE_ERROR, f"tool index {index} not in 0..{len(names) - 1}")
+        self.settings.tool = -1
+        self.model.set_tool(None)          # the attached tool goes first, even if the attach fails
+        if index < 0:
+            return None
+        if not self.tools:
+            raise Refused(Error.INVALID_CONFIGURATION_ERROR, "no tools are configured on this cabinet")
+        self.model.set_tool(self.tools[index][1])
+        self.settings.tool = index
+        return None
+
+    # -- conditions -----------------------------------------------------------------------------
+
+    def _force_condition(self, args):
+        refused = None
+        for axis in range(3):
+            threshold, tolerance = args[axis], args[axis + 3]
+            self.conditions.disable_force(axis)
+            if math.isnan(threshold) or math.isnan(tolerance):
+                continue
+            if not (math.isfinite(threshold) and threshold >= 0 and math.isfinite(tolerance) and tolerance > 0):
+                refused = Refused(Error.VALUE_ERROR, f"force condition {'XYZ'[axis]}: threshold {threshold} "
+                                                     f"must be ≥ 0 and tolerance {tolerance} > 0")
+                continue  # the other axes are still set, as in the original
+            self.conditions.set_force(axis, threshold, tolerance)
+        if refused is not None:
+            raise refused
+
+    def _joint_torque_condition(self, args):
+        joint = check_index(args[0], 7, "joint", Error.INVALID_JOINT_ERROR)
+        lower, upper = args[1], args[2]
+        self.conditions.disable_torque(joint)
+        if math.isnan(lower) or math.isnan(upper):
+            return None
+        if not lower < upper:
+            raise Refused(Error.VALUE_ERROR, f"joint torque condition A{joint + 1}: lower {lower} must be below upper {upper}")
+        self.conditions.set_torque(joint, lower, upper)
+        return None
+
+    # -- motions --------------------------------------------------------------------------------
+
+    def _joint_limits(self) -> JointLimits:
+        s = self.settings
+        return JointLimits.from_model(self.model, s.joint_velocity_rel, s.joint_acceleration_rel, s.joint_jerk_rel)
+
+    def _cartesian_limits(self) -> CartesianLimits:
+        s = self.settings
+        return CartesianLimits(s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
+                               s.cartesian_jerk / 1000.0)
+
+    def _servo(self) -> bool:
+        servo = self.settings.control_interface == ControlInterface.SERVO
+        if servo and self.settings.execution_type == ExecutionType.SYNCHRONOUS:
+            raise Refused(Error.INVALID_CONFIGURATION_ERROR, "the servo interface runs asynchronously only")
+        return servo
+
+    def _run(self, start: Callable[[], None]) -> Optional[float]:
+        """Start a standard motion; synchronous execution returns its duration to wait for."""
+        try:
+            start()
+        except MotionError as error:
+            raise Refused(Error.VALUE_ERROR, f"motion refused: {error}") from None
+        if self.settings.execution_type == ExecutionType.SYNCHRONOUS:
+            return self.arm._motion.duration if self.arm._motion is not None else 0.0
+        return None
+
+    def _joint_position(self, args):
+        servo = self._servo()
+        target = np.array(args[:7])
+        if np.isinf(target).any():
+            raise Refused(Error.VALUE_ERROR, f"joint target must be finite or NaN, got {target.tolist()}")
+        keep = np.isnan(target)
+        target[keep] = self.arm.q[keep]
+        outside = (target < self.model.q_min) | (target > self.model.q_max)
+        if outside.any():
+            joints = [int(j) + 1 for j in np.flatnonzero(outside)]
+            raise Refused(Error.VALUE_ERROR, f"joint target outside the limits on A{joints}")
+        if servo:
+            return self._servo_move(lambda: self.arm.servo_joint(target, self._joint_limits()))
+        return self._run(lambda: self.arm.move_ptp(target, self._joint_limits()))
+
+    def _servo_move(self, start: Callable[[], None]) -> None:
+        try:
+            start()
+        except MotionError as error:
+            raise Refused(Error.VALUE_ERROR, f"servo target refused: {error}") from None
+        return None
+
+    def _cartesian_target(self, args):
+        values = np.array(args[:6])
+        if np.isinf(values).any():
+            raise Refused(Error.VALUE_ERROR, f"Cartesian target must be finite or NaN, got {values.tolist()}")
+        position, rotation = self.arm.tcp_pose()
+        if self.settings.motion_type == MotionType.LIN_REL:
+            offsets = values.copy()
+            offsets[:3] /= 1000.0
+            return lin_rel_goal(position, rotation, offsets)
+        target = np.concatenate([position * 1000.0, matrix_to_abc(rotation)])
+        keep = np.isnan(values)
+        target[~keep] = values[~keep]
+        return target[:3] / 1000.0, abc_to_matrix(target[3:])
+
+    def _cartesian_pose(self, args):
+        servo = self._servo()
+        motion_type = self.settings.motion_type
+        if motion_type == MotionType.CIRC:
+            raise Refused(Error.INVALID_CONFIGURATION_ERROR, "motion type CIRC needs command 104")
+        position, rotation = self._cartesian_target(args)
+        if servo:
+            if motion_type == MotionType.PTP:
+                return self._servo_move(lambda: self.arm.servo_joint(self._ik(position, rotation), self._joint_limits()))
+            return self._servo_move(lambda: self.arm.servo_cartesian(position, rotation, self._cartesian_limits()))
+        if motion_type == MotionType.PTP:
+            q_goal = self._ik(position, rotation)
+            return self._run(lambda: self.arm.move_ptp(q_goal, self._joint_limits()))
+        return self._run(lambda: self.arm.move_lin(position, rotation, self._cartesian_limits(), self._joint_limits()))
+
+    def _ik(self, position, rotation) -> np.ndarray:
+        # Seeded from where the arm is first (the nearest solution keeps the motion short), then
+        # from the home pose and the joint-range centre, since IK from a far seed can stall on a limit.
+        for seed in (self.arm.reference.q, self.home, np.zeros(7)):
+            q = self.model.ik(position, rotation, seed)
+            if q is not None:
+                return q
+        raise Refused(Error.VALUE_ERROR, f"no joint solution reaches TCP {np.round(position * 1000, 2).tolist()} mm")
+
+    def _circular_motion(self, args):
+        if self.settings.control_interface == ControlInterface.SERVO:
+            raise Refused(Error.INVALID_CONFIGURATION_ERROR, "circular motion needs the standard interface")
+        points = check_finite(np.array(args[:6]), "auxiliary and end points") / 1000.0
+        return self._run(lambda: self.arm.move_circ(points[:3], points[3:], self._cartesian_limits(),
+                                                    self._joint_limits()))

@@ -1,0 +1,103 @@
+"""The emulator daemon: ``iiwa-emulator`` or ``python -m cabinet_emulator``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from typing import List, Optional
+
+import numpy as np
+
+from libiiwa.protocol import DEFAULT_PORT, Codec
+from libiiwa.transforms import abc_to_matrix
+
+from .cabinet import Cabinet
+from .server import CabinetServer
+from .world import SCENES
+
+log = logging.getLogger("cabinet_emulator")
+
+
+def _address(text: str):
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host.strip("[]"), int(port)
+
+
+def _tool(text: str):
+    """NAME:x,y,z[,a,b,c] — a TCP offset from the flange in mm and degrees (A, B, C)."""
+    name, _, values = text.partition(":")
+    try:
+        numbers = [float(v) for v in values.split(",")] if values else []
+    except ValueError:
+        numbers = []
+    if not name or len(numbers) not in (3, 6):
+        raise argparse.ArgumentTypeError(f"expected NAME:x,y,z[,a,b,c] (mm, degrees), got {text!r}")
+    numbers += [0.0] * (6 - len(numbers))
+    transform = np.eye(4)
+    transform[:3, :3] = abc_to_matrix(np.radians(numbers[3:]))
+    transform[:3, 3] = np.array(numbers[:3]) / 1000.0
+    return name, transform
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="iiwa-emulator", description=(
+        "An emulated KUKA Sunrise cabinet running the libiiwa application on a simulated LBR iiwa."))
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1; anything else exposes a robot to the network)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
+    p.add_argument("--allow", action="append", default=[], metavar="ADDRESS",
+                   help="only serve peers from this address or network (repeatable)")
+    p.add_argument("--connect", type=_address, metavar="HOST:PORT",
+                   help="act like the real cabinet: dial a listening workstation and redial when it leaves")
+    p.add_argument("--double", action="store_true", help="float64 frames (default float32)")
+    p.add_argument("--clock", choices=("realtime", "fast"), default="realtime",
+                   help="realtime: simulated time follows the wall clock; fast: as fast as the CPU allows")
+    p.add_argument("--robot", choices=("iiwa14", "iiwa7"), default="iiwa14")
+    p.add_argument("--scene", choices=sorted(SCENES), default="table")
+    p.add_argument("--tool", action="append", type=_tool, default=[], metavar="NAME:x,y,z[,a,b,c]",
+                   help="a tool of the cabinet's tool list (400 selects by position), offset in mm and degrees")
+    p.add_argument("--timestep", type=float, default=1e-3, help="control and physics period in s (default 0.001)")
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    if not 0 < args.timestep <= 0.01:
+        parser().error("--timestep must be in (0, 0.01] s")
+    cabinet = Cabinet(robot=args.robot, scene=args.scene, clock=args.clock, timestep=args.timestep,
+                      tools=args.tool)
+    server = CabinetServer(cabinet, Codec(args.double), host=args.host, port=args.port,
+                           connect=args.connect, allowed_peers=args.allow)
+    if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):
+        log.warning("listening on %s: any peer that reaches this port can move the robot%s", args.host,
+                    "" if args.allow else " (no --allow list given)")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        server.start()
+    except OSError as error:
+        log.error("cannot listen on %s:%d: %s", args.host, args.port, error)
+        return 2
+    cabinet.start()
+    role = f"connecting to {args.connect[0]}:{args.connect[1]}" if args.connect else \
+        f"listening on {server.address[0]}:{server.address[1]}"
+    log.info("ready: %s, %s, %s clock, %s frames", args.robot, role, args.clock,
+             "float64" if args.double else "float32")
+    print(f"iiwa-emulator ready ({role})", flush=True)
+    stop.wait()
+    log.info("shutting down")
+    server.stop()
+    cabinet.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""Transport of the emulated cabinet: exact framing, one peer at a time, listen or connect.
+
+The server never knows what a command means: it reads exactly one command frame, hands the decoded
+values to the cabinet, and sends back the state frame the cabinet returns. Like the real
+application it waits as long as it takes for the next command (there is no watchdog), and when the
+peer goes away it stops the arm and serves the next peer with fresh settings.
+"""
+
+from __future__ import annotations
+
+import logging
+import select
+import socket
+import threading
+from typing import Iterable, Optional, Tuple
+
+from libiiwa.errors import LinkError
+from libiiwa.link import PeerFilter, read_exactly
+from libiiwa.protocol import Codec
+
+__all__ = ["CabinetServer"]
+
+log = logging.getLogger("cabinet_emulator.server")
+
+
+def _peer_gone(sock: socket.socket) -> bool:
+    """True once the peer has closed its end (checked without consuming any command bytes)."""
+    try:
+        readable, _, _ = select.select([sock], [], [], 0)
+        if not readable:
+            return False
+        return sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+    except (BlockingIOError, InterruptedError):
+        return False
+    except OSError:
+        return True
+
+
+class CabinetServer:
+    """Serves a Cabinet over TCP.
+
+    Listen role (default): bind ``host:port`` (127.0.0.1 unless told otherwise) and serve one
+    peer at a time; a second peer that connects meanwhile is closed at once. Connect role
+    (``connect=(host, port)``): dial a listening workstation like the real cabinet does, retrying
+    until it is there and again after it goes away.
+    """
+
+    def __init__(self, cabinet, codec: Codec, host: str = "127.0.0.1", port: int = 12225,
+                 connect: Optional[Tuple[str, int]] = None, allowed_peers: Optional[Iterable[str]] = None,
+                 retry_interval: float = 0.2) -> None:
+        self.cabinet = cabinet
+        self.codec = codec
+        self.host, self.port = host, port
+        self.connect_to = connect
+        self.peers = PeerFilter(allowed_peers)
+        self.retry_interval = retry_interval
+        self._listener: Optional[socket.socket] = None
+        self._peer: Optional[socket.socket] = None
+        self._peer_lock = threading.Lock()
+        self._running = threading.Event()
+        self._stopping = threading.Event()   # wakes the connect role's retry wait on stop()
+        self._thread: Optional[threading.Thread] = None
+        self.sessions = 0          # peers served so far
+        self.frames = 0            # command frames answered
+
+    # -- life cycle -----------------------------------------------------------------------------
+
+    def bind(self) -> Tuple[str, int]:
+        """Listen role: bind now (so the port is known before serving); returns the address."""
+        if self.connect_to is None and self._listener is None:
+            family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+            listener = socket.socket(family, socket.SOCK_STREAM)
+            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            listener.bind((self.host, self.port))
+            listener.listen(4)
+            self._listener = listener
+            self.port = listener.getsockname()[1]
+            log.info("cabinet emulator listening on %s:%d", self.host, self.port)
+        return self.host, self.port
+
+    @property
+    def address(self) -> Tuple[str, int]:
+        return self.host, self.port
+
+    def start(self) -> None:
+        self.bind()
+        self._running.set()
+        target = self._connect_loop if self.connect_to else self._accept_loop
+        self._thread = threading.Thread(target=target, name="cabinet-server", daemon=True)
+        self._thread.start()
+
+    def serve_forever(self) -> None:
+        self.start()
+        while self._running.is_set() and self._thread.is_alive():
+            self._thread.join(0.2)
+
+    def stop(self) -> None:
+        self._running.clear()
+        self._stopping.set()
+        if self._listener is not None:
+            try:
+                self._listener.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            self._listener.close()
+        self._drop_peer()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+
+    # -- roles ----------------------------------------------------------------------------------
+
+    def _accept_loop(self) -> None:
+        while self._running.is_set():
+            try:
+                sock, address = self._listener.accept()
+            except OSError:
+                break   # the listener was closed by stop()
+            if not self.peers.allows(address[0]):
+                log.warning("refused %s: not on the allow-list", address[0])
+                sock.close()
+                continue
+            if self._peer is not None:
+                log.warning("refused %s:%d: a peer is already being served", *address[:2])
+                sock.close()
+                continue
+            threading.Thread(target=self._serve, args=(sock, address), name="cabinet-peer", daemon=True).start()
+
+    def _connect_loop(self) -> None:
+        host, port = self.connect_to
+        while self._running.is_set():
+            try:
+                sock = socket.create_connection((host, port), timeout=2.0)
+            except OSError:
+                self._stopping.wait(self.retry_interval)
+                continue
+            sock.settimeout(None)
+            log.info("connected to the workstation at %s:%d", host, port)
+            self._serve(sock, (host, port))
+
+    # -- one peer -------------------------------------------------------------------------------
+
+    def _serve(self, sock: socket.socket, address) -> None:
+        with self._peer_lock:
+            if self._peer is not None:
+                sock.close()
+                return
+            self._peer = sock
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sessions += 1
+        self.cabinet.new_session()
+        log.info("serving %s:%d", *address[:2])
+        size = self.codec.command_size
+        reason = "peer closed the connection"
+        try:
+            while self._running.is_set():
+                command = self.codec.decode_command(read_exactly(sock, size))
+                state = self.cabinet.handle(command, abort=lambda: _peer_gone(sock))
+                sock.sendall(self.codec.encode_state(state))
+                self.frames += 1
+        except LinkError as error:
+            reason = str(error)
+        except OSError as error:
+            reason = f"connection failed: {error}"
+        finally:
+            self.cabinet.peer_lost()
+            self._drop_peer(sock)
+            log.info("session with %s:%d ended: %s", address[0], address[1], reason)
+
+    def _drop_peer(self, sock: Optional[socket.socket] = None) -> None:
+        with self._peer_lock:
+            peer = self._peer
+            if peer is None or (sock is not None and peer is not sock):
+                if sock is not None:
+                    sock.close()
+                return
+            self._peer = None
+        try:
+            peer.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        peer.close()
