@@ -65,7 +65,11 @@ class Arm:
         self.monitors: List[Callable[["Arm"], bool]] = []
         #: Called with a message when a running motion fails (the cabinet reports it as an async error).
         self.on_motion_error: Optional[Callable[[str], None]] = None
+        #: Called when a standard or servo motion starts, and when a standard motion ends by itself.
+        self.on_motion_start: Optional[Callable[[], None]] = None
+        self.on_motion_end: Optional[Callable[[], None]] = None
         self.broken = False          # the last standard motion was broken by a monitor
+        self.failed = False          # the last motion was aborted by an error (e.g. a controller limit)
 
     # -- measurements ---------------------------------------------------------------------------
 
@@ -129,7 +133,24 @@ class Arm:
         self._drop_servos()
         self._motion, self._elapsed, self._breakable = motion, 0.0, breakable
         if breakable:
-            self.broken = False
+            self.broken = self.failed = False
+            self._started()
+
+    def _started(self) -> None:
+        self.controller.violation = None
+        if self.on_motion_start is not None:
+            self.on_motion_start()
+
+    def set_controller(self, controller) -> None:
+        """Switch the torque law; it follows the same reference from the next tick on."""
+        controller.time = self.world.time
+        self.controller = controller
+
+    def rebase(self) -> None:
+        """Hold where the arm actually is (after a mode change, so a stiffer law does not jump to
+        a set-point the arm was pushed away from). Only when nothing moves."""
+        if not self.motion_active and not self.reference.qd.any():
+            self.reference = JointReference.at_rest(self.world.q)
 
     def stop(self) -> None:
         """Brake whatever moves to standstill as fast as the axes allow, and end any servo."""
@@ -147,7 +168,11 @@ class Arm:
         if self._joint_servo is None:
             self._drop_servos()
             self._motion = None
-            self._joint_servo = JointServo(self.reference, limits, minimum_duration=0.001)
+            servo = JointServo(self.reference, limits, minimum_duration=0.001)
+            servo.set_target(q_goal)     # an unreachable first target leaves no servo behind
+            self._joint_servo, self.failed = servo, False
+            self._started()
+            return
         self._joint_servo.set_target(q_goal)
 
     def servo_cartesian(self, position, rotation, cartesian: CartesianLimits) -> None:
@@ -156,8 +181,12 @@ class Arm:
             self._drop_servos()
             self._motion = None
             p, r = self.model.tcp_pose(self.reference.q)
-            self._cartesian_servo = CartesianServo(p, r, cartesian, minimum_duration=0.001)
-            self._tracker = CartesianToJoint(self.model, self.reference)
+            servo = CartesianServo(p, r, cartesian, minimum_duration=0.001)
+            servo.set_target(position, rotation)
+            self._cartesian_servo, self._tracker = servo, CartesianToJoint(self.model, self.reference)
+            self.failed = False
+            self._started()
+            return
         self._cartesian_servo.set_target(position, rotation)
 
     def _drop_servos(self) -> None:
@@ -168,8 +197,14 @@ class Arm:
     def tick(self) -> None:
         reference = self._next_reference()
         self.reference = reference
-        world = self.world
-        world.step(self.controller.torque(reference, world.q, world.qd))
+        world, controller = self.world, self.controller
+        controller.time = world.time
+        world.step(controller.torque(reference, world.q, world.qd))
+        if controller.violation is not None:
+            violation, controller.violation = controller.violation, None
+            if self.motion_active and self._breakable or self.servo_active:
+                self.failed = True
+                self._fail(violation)
         if self._breakable and self._motion is not None and self.monitors:
             if any(monitor(self) for monitor in self.monitors):
                 self.broken = True
@@ -182,8 +217,9 @@ class Arm:
             reference = motion.sample(self._elapsed)
             self._elapsed += dt
             if self._elapsed > motion.duration + 0.5 * dt:
-                self._motion = None
-                self._breakable = False
+                standard, self._motion, self._breakable = self._breakable, None, False
+                if standard and self.on_motion_end is not None:
+                    self.on_motion_end()
             return reference
         if self._joint_servo is not None:
             return self._joint_servo.step(dt)

@@ -23,7 +23,9 @@ from libiiwa.transforms import abc_to_matrix, matrix_to_abc
 from .arm import Arm
 from .clock import make_clock
 from .conditions import Conditions
+from .control import CartesianImpedanceController, JointImpedanceController, PositionController
 from .model import RobotModel
+from .overlays import ForcePattern
 from .parameters import parameter_handlers
 from .motion import CartesianLimits, JointLimits, MotionError, lin_rel_goal
 from .settings import Settings
@@ -46,11 +48,10 @@ STOPPING = frozenset({Command.STOP, Command.SET_FORCE_CONDITION, Command.SET_JOI
 # A synchronous motion that has not ended this long after its planned duration counts as failed.
 SYNC_MARGIN = 30.0  # s of simulated time
 
-NOT_EMULATED = {
-    ControlMode.JOINT_IMPEDANCE: "joint impedance",
-    ControlMode.CARTESIAN_IMPEDANCE: "Cartesian impedance",
-    ControlMode.CARTESIAN_SINE_IMPEDANCE: "Cartesian sine impedance",
-}
+# Stiffness and damping reach a running servo motion live in the Cartesian modes (as the original
+# pushes them to its SmartServo runtime); every other parameter waits for the next motion.
+LIVE_PARAMETERS = frozenset({Command.SET_CARTESIAN_STIFFNESS, Command.SET_CARTESIAN_DAMPING})
+CARTESIAN_MODES = frozenset({ControlMode.CARTESIAN_IMPEDANCE, ControlMode.CARTESIAN_SINE_IMPEDANCE})
 
 
 class Cabinet:
@@ -71,6 +72,8 @@ class Cabinet:
         self.world.reset(self.home)
         self.arm = Arm(self.model, self.world)
         self.arm.on_motion_error = self._motion_failed
+        self.arm.on_motion_start = self._motion_starting
+        self.arm.on_motion_end = self._motion_ended
         self.conditions = Conditions()
         self.arm.monitors.append(lambda arm: self.conditions.any_enabled and self.conditions.check(self.world))
         self.tools = [(str(name), np.asarray(transform, dtype=np.float64)) for name, transform in tools]
@@ -102,6 +105,7 @@ class Cabinet:
             self.settings = Settings()
             self.conditions.reset()
             self.model.set_tool(None)
+            self._apply_control_mode()
 
     def peer_lost(self) -> None:
         """The peer vanished: stop the arm, as the real application ends (and brakes) then."""
@@ -140,6 +144,9 @@ class Cabinet:
             self.arm.broken = False
         try:
             wait = handler(command[1:])
+            if rounded in LIVE_PARAMETERS and self.arm.servo_active and \
+                    self.settings.control_mode in CARTESIAN_MODES:
+                self._update_controller(keep_pattern=True)
         except Refused as refusal:
             return self._refuse(refusal), None
         except Exception as error:  # a bug must never take the daemon down
@@ -156,7 +163,11 @@ class Cabinet:
 
     def _finish_synchronous(self, duration: float, abort) -> bool:
         if self.clock.wait_for(lambda: not self.arm.motion_active, duration + SYNC_MARGIN, abort):
-            return True
+            if not self.arm.failed:
+                return True     # completed, or broken by a stop condition (KUKA returns normally then)
+            with self.lock:
+                self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
+            return False
         with self.lock:
             self.arm.stop()
             self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
@@ -246,13 +257,50 @@ class Cabinet:
         self.settings.control_interface = self._member(args[0], ControlInterface, refused=(ControlInterface.FRI,))
 
     def _control_mode(self, args):
-        mode = self._member(args[0], ControlMode)
-        if mode in NOT_EMULATED and not self._compliance_available():
-            raise Refused(Error.INVALID_CONFIGURATION_ERROR, f"{NOT_EMULATED[mode]} is not emulated yet")
-        self.settings.control_mode = mode
+        self.settings.control_mode = self._member(args[0], ControlMode)
+        self._apply_control_mode()
 
-    def _compliance_available(self) -> bool:
-        return False
+    # -- control modes --------------------------------------------------------------------------
+
+    def _controller(self, mode: ControlMode):
+        s = self.settings
+        if mode == ControlMode.JOINT_IMPEDANCE:
+            return JointImpedanceController(self.model, s.joint_stiffness, s.joint_damping)
+        if mode == ControlMode.CARTESIAN_IMPEDANCE:
+            return CartesianImpedanceController(self.model, s.cartesian_impedance)
+        if mode == ControlMode.CARTESIAN_SINE_IMPEDANCE:
+            return CartesianImpedanceController(self.model, s.overlay, ForcePattern(s.overlay))
+        return PositionController(self.model)
+
+    def _apply_control_mode(self) -> None:
+        """A new mode holds the arm where it is, under the current parameters; in the sine mode the
+        pattern starts at once (the hold is itself an overlaid motion)."""
+        self.arm.rebase()
+        self._update_controller(keep_pattern=False)
+        controller = self.arm.controller
+        if getattr(controller, "pattern", None) is not None:
+            controller.pattern_start = self.world.time
+
+    def _update_controller(self, keep_pattern: bool) -> None:
+        previous = self.arm.controller
+        controller = self._controller(self.settings.control_mode)
+        if keep_pattern and getattr(previous, "pattern_start", None) is not None and \
+                getattr(controller, "pattern", None) is not None:
+            controller.pattern_start = previous.pattern_start
+        self.arm.set_controller(controller)
+
+    def _motion_starting(self) -> None:
+        # Parameters changed while idle apply from the next motion on; the overlay restarts with it.
+        self._update_controller(keep_pattern=False)
+        controller = self.arm.controller
+        if getattr(controller, "pattern", None) is not None:
+            controller.pattern_start = self.world.time
+
+    def _motion_ended(self) -> None:
+        controller = self.arm.controller
+        if getattr(controller, "pattern", None) is not None and \
+                not self.settings.overlay.stay_active_until_pattern_finished:
+            controller.pattern_start = None
 
     def _tool(self, args):
         value = args[0]

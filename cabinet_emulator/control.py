@@ -8,8 +8,11 @@ the position controller without touching the arm.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
-__all__ = ["PositionController"]
+from .settings import NO_LIMIT
+
+__all__ = ["PositionController", "JointImpedanceController", "CartesianImpedanceController"]
 
 
 class PositionController:
@@ -27,6 +30,9 @@ class PositionController:
         self.kp = bandwidth * bandwidth
         self.kd = 2.0 * bandwidth
 
+    violation = None   # position control never aborts a motion by itself
+    time = 0.0
+
     def reset(self, q) -> None:
         pass
 
@@ -34,3 +40,149 @@ class PositionController:
         error = reference.q - q
         error_rate = reference.qd - qd
         return self.model.rnea(q, qd, reference.qdd + self.kp * error + self.kd * error_rate)
+
+
+class JointImpedanceController:
+    """A spring-damper per joint around the reference, with the arm's dynamics compensated.
+
+    τ = RNEA(q, q̇, q̈_ref) + K·(q_ref − q) + D·(q̇_ref − q̇), D_i = 2·ζ_i·√(K_i·M_ii): at rest an
+    external torque τ_ext deflects joint i by τ_ext,i / K_i exactly, since gravity is compensated
+    at the measured position.
+    """
+
+    def __init__(self, model, stiffness, damping_ratio) -> None:
+        self.model = model
+        self.stiffness = np.array(stiffness, dtype=np.float64)
+        self.damping_ratio = np.array(damping_ratio, dtype=np.float64)
+        self.violation = None
+        self.time = 0.0
+
+    def reset(self, q) -> None:
+        pass
+
+    def torque(self, reference, q, qd):
+        inertia = np.diagonal(self.model.mass_matrix(q))
+        damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * inertia)
+        return (self.model.rnea(q, qd, reference.qdd) + self.stiffness * (reference.q - q)
+                + damping * (reference.qd - qd))
+
+
+# How often the Cartesian controller refreshes its pose-dependent dynamics (Λ, damping, projector).
+MODEL_UPDATE_TICKS = 4
+
+
+class CartesianImpedanceController:
+    """A spring-damper at the TCP, in the TCP frame, around the pose of the reference.
+
+    F = K·e + D·ė + F_add + F_overlay(t), clamped to the maximum control force, applied as
+    τ = Jᵀ·F + C(q, q̇)·q̇ + g(q) + τ_null. The damping of each DOF is D_i = 2·ζ_i·√(K_i·Λ_ii) with
+    Λ the operational-space inertia at the TCP (a unit-mass damping is unstable on the light wrist
+    at 1 ms). The null-space term (I − Jᵀ·Λ·J·M⁻¹)·(K_n·(q_ref − q) − D_n·q̇) holds the elbow at the
+    reference without changing the TCP's behaviour.
+
+    The spring follows the reference of whatever motion runs (PTP, LIN, CIRC, servo): its set-point
+    is the TCP pose of the joint reference. Limits that abort the motion (maximum control force
+    with a stop condition, maximum Cartesian velocity, maximum path deviation) are reported in
+    ``violation`` for the arm to act on.
+    """
+
+    def __init__(self, model, parameters, pattern=None) -> None:
+        self.model = model
+        p = parameters
+        self.stiffness = np.array(p.stiffness, dtype=np.float64)
+        self.damping_ratio = np.array(p.damping, dtype=np.float64)
+        self.null_stiffness = float(p.null_space_stiffness)
+        self.null_damping_ratio = float(p.null_space_damping)
+        self.additional_force = np.array(p.additional_control_force, dtype=np.float64)
+        self.max_force = np.array(p.max_control_force, dtype=np.float64)
+        self.stop_on_max_force = bool(p.stop_on_max_control_force)
+        # Wire units are mm and mm/s for the translational limits; the control law is SI.
+        scale = np.array([1e-3] * 3 + [1.0] * 3)
+        self.max_velocity = np.array(p.max_cartesian_velocity, dtype=np.float64) * scale
+        self.max_deviation = np.array(p.max_path_deviation, dtype=np.float64) * scale
+        self.position_limit = np.array(getattr(p, "position_limit", np.full(6, np.inf)), dtype=np.float64) * scale
+        # Checks that cannot trigger at the 1e6 "no limit" stand-ins are skipped (cost per tick).
+        self._limits_force = bool(np.any(self.max_force < NO_LIMIT))
+        self._limits_velocity = bool(np.any(self.max_velocity < NO_LIMIT * 1e-3))
+        self._limits_deviation = bool(np.any(self.max_deviation < NO_LIMIT * 1e-3))
+        self.pattern = pattern          # a ForcePattern, or None
+        self.pattern_start = None       # time the pattern (re)started; None: not running
+        self.time = 0.0                 # set by the arm each tick
+        self.violation = None
+        self.last_force = np.zeros(6)   # the controller's TCP wrench, TCP frame (for tests and logs)
+        self.last_deviation = np.zeros(6)
+        self._r6 = np.zeros((6, 6))
+        self._error = np.zeros(6)
+        self._ticks_to_update = 0
+
+    def reset(self, q) -> None:
+        self.violation = None
+
+    def overlay_force(self, deviation: np.ndarray) -> np.ndarray:
+        if self.pattern is None or self.pattern_start is None:
+            return _ZERO6
+        force = self.pattern.force(self.time - self.pattern_start)
+        # The position limit bounds the deflection the overlay may cause: past it, the overlay
+        # stops pushing outward on that DOF (it may still pull back).
+        outward = (np.abs(deviation) >= self.position_limit) & (np.sign(force) == np.sign(deviation))
+        if outward.any():
+            force = np.where(outward, 0.0, force)
+        return force
+
+    def torque(self, reference, q, qd):
+        model = self.model
+        position, rotation = model.tcp_pose(q)
+        jacobian = model.jacobian(q)
+        ref_position, ref_rotation = model.tcp_pose(reference.q)
+        twist = jacobian @ qd
+        r6 = self._r6
+        r6[:3, :3] = r6[3:, 3:] = rotation
+        # Errors and velocities in the TCP frame, where the stiffness is diagonal (base → TCP: R6ᵀ).
+        error_base = self._error
+        error_base[:3] = ref_position - position
+        error_base[3:] = pin.log3(ref_rotation @ rotation.T)
+        rate_base = model.jacobian(reference.q) @ reference.qd - twist if reference.qd.any() else -twist
+        error = error_base @ r6
+        error_rate = rate_base @ r6
+        if self._ticks_to_update <= 0:
+            self._update_dynamics(q, jacobian, r6)
+        self._ticks_to_update -= 1
+        deviation = -error   # where the TCP is relative to its set-point
+        force = self.stiffness * error + self._damping * error_rate + self.additional_force
+        if self.pattern_start is not None:
+            force = force + self.overlay_force(deviation)
+        if self._limits_force and (np.abs(force) > self.max_force).any():
+            over = np.abs(force) > self.max_force
+            if self.stop_on_max_force:
+                self.violation = f"maximum control force exceeded on {_dofs(over)}"
+            force = np.clip(force, -self.max_force, self.max_force)
+        self.last_force, self.last_deviation = force, deviation
+        if self._limits_velocity:
+            velocity = np.abs(twist @ r6)
+            if (velocity > self.max_velocity).any():
+                self.violation = f"maximum Cartesian velocity exceeded on {_dofs(velocity > self.max_velocity)}"
+        if self._limits_deviation and (np.abs(deviation) > self.max_deviation).any():
+            self.violation = f"maximum path deviation exceeded on {_dofs(np.abs(deviation) > self.max_deviation)}"
+        null_torque = self.null_stiffness * (reference.q - q) - self._null_damping * qd
+        return (r6 @ force) @ jacobian + model.nonlinear_effects(q, qd) + self._projector @ null_torque
+
+    def _update_dynamics(self, q, jacobian, r6) -> None:
+        """Operational-space inertia, damping and null-space projector. They change with the pose
+        only, slowly next to the 1 ms tick, so they are refreshed every MODEL_UPDATE_TICKS (two
+        7×7 and 6×6 inversions would otherwise dominate the control cycle)."""
+        mass = self.model.mass_matrix(q)
+        mass_inv = np.linalg.inv(mass)
+        jm = jacobian @ mass_inv
+        lam = np.linalg.inv(jm @ jacobian.T + 1e-9 * np.eye(6))     # base frame
+        lam_tcp = np.sum(r6 * (lam @ r6), axis=0)                    # diag(R6ᵀ Λ R6)
+        self._damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * np.maximum(lam_tcp, 0.0))
+        self._null_damping = 2.0 * self.null_damping_ratio * np.sqrt(self.null_stiffness * np.diagonal(mass))
+        self._projector = np.eye(7) - jacobian.T @ lam @ jm
+        self._ticks_to_update = MODEL_UPDATE_TICKS
+
+
+_ZERO6 = np.zeros(6)
+
+
+def _dofs(mask) -> str:
+    return ", ".join(name for name, hit in zip(("X", "Y", "Z", "A", "B", "C"), mask) if hit)
