@@ -24,7 +24,7 @@ from .arm import Arm
 from .clock import make_clock
 from .conditions import Conditions
 from .control import CartesianImpedanceController, JointImpedanceController, PositionController
-from .model import RobotModel
+from .model import HOME as DEFAULT_HOME, RobotModel
 from .overlays import ForcePattern
 from .parameters import parameter_handlers
 from .motion import CartesianLimits, JointLimits, MotionError, lin_rel_goal
@@ -35,9 +35,6 @@ from .world import World
 __all__ = ["Cabinet", "Refused", "DEFAULT_HOME"]
 
 log = logging.getLogger("cabinet_emulator.cabinet")
-
-#: Where the emulated arm starts: elbow and wrist bent, away from the stretched-out singularity.
-DEFAULT_HOME = np.radians([0.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0])
 
 # Commands that stop and reset any running motion before anything else, valid or not (as the original).
 STOPPING = frozenset({Command.STOP, Command.SET_FORCE_CONDITION, Command.SET_JOINT_TORQUE_CONDITION,

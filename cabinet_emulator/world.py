@@ -295,3 +295,7 @@ class World:
             total[:3] += force
             total[3:] += np.cross(point - origin, force) + torque
         return self._to_flange_frame(total)
+
+
+# The contact scenes that build on the table (the slotted base) register themselves on import.
+from . import scenes as _scenes  # noqa: E402,F401

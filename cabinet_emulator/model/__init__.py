@@ -17,7 +17,7 @@ import pathlib
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["RobotModel", "ARMATURE"]
+__all__ = ["RobotModel", "ARMATURE", "HOME"]
 
 _HERE = pathlib.Path(__file__).resolve().parent
 
@@ -38,6 +38,10 @@ _A_MAX = {
 # No jerk limit is published. 10 x a_max reaches full acceleration in 0.1 s, about the
 # bandwidth of a position-controlled joint carrying its own link inertia.
 _JERK_PER_ACCEL = 10.0
+#: Where the emulated arm starts: elbow and wrist bent, the flange pointing down 0.56 m in front of
+#: the base, away from the stretched-out singularity of q = 0.
+HOME = np.radians([0.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0])
+
 # Largest joint change of one IK iteration (rad).
 _MAX_IK_STEP = 0.5
 

@@ -1,0 +1,98 @@
+"""Contact scenes beyond the table: the slotted base with a peg held by the flange.
+
+The peg-in-slot task of the overlay study: a fixed base with a slot along the robot's Y axis and a
+peg that fits it with a small clearance, held rigidly by the flange through a stem that passes a
+slit in the slot's top (a T-slot, so the peg cannot leave the slot sideways or upwards, only along
+Y). At the home pose the peg sits inside the slot, near its closed-off start, with 0.30 m of slot
+ahead of it along +Y.
+
+Tight clearances need stiff contacts: world.apply_contact_settings gives solref (0.002, 1), margin
+0 and elliptic cones, so a 0.25 mm gap stays a 0.25 mm gap (penetration of a few µm at rest).
+The peg is massless, as a payload whose load data the controller knows.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from .model import HOME, RobotModel
+from .world import apply_contact_settings, register_scene, static_box, _scene_table
+
+__all__ = ["SLOT_DEFAULTS", "peg_tool", "slot_geometry"]
+
+SLOT_DEFAULTS = dict(
+    gap=0.25e-3,                    # total clearance per axis (m): 0.125 mm each side when centred
+    friction=0.6,                   # sliding friction coefficient (plastic/aluminium, dry)
+    peg_size=(0.020, 0.100, 0.010),  # slot cross-section (x, z) = peg + gap; peg length along y (m)
+    stem_length=0.050,              # flange face to the peg's top face (m)
+    slot_length=0.40,               # along y (m)
+    wall=0.010,                     # wall thickness (m)
+    slit=0.008,                     # width of the top slit the stem passes (m)
+)
+
+
+@functools.lru_cache(maxsize=None)
+def _home_flange(robot: str = "iiwa14"):
+    return RobotModel(robot).flange_pose(HOME)
+
+
+def slot_geometry(**options) -> dict:
+    """The slot scene's dimensions and where the peg starts (world frame), from the options."""
+    g = {**SLOT_DEFAULTS, **options}
+    px, py, pz = g["peg_size"]
+    g["peg_half"] = np.array([px - g["gap"], py, pz - g["gap"]]) / 2.0
+    g["peg_offset"] = g["stem_length"] + g["peg_half"][2]    # flange origin → peg centre, along flange z
+    if "center" not in g:
+        position, rotation = _home_flange()
+        g["center"] = position + rotation[:, 2] * g["peg_offset"]
+    g["center"] = np.asarray(g["center"], dtype=np.float64)
+    return g
+
+
+def peg_tool(**options) -> np.ndarray:
+    """The flange → peg-centre transform, to use as the cabinet's tool (TCP at the peg's centre)."""
+    transform = np.eye(4)
+    transform[2, 3] = slot_geometry(**options)["peg_offset"]
+    return transform
+
+
+@register_scene("slot")
+def _scene_slot(spec: mujoco.MjSpec, **options) -> None:
+    table_options = {k: options.pop(k) for k in ("table_half_size", "table_thickness") if k in options}
+    _scene_table(spec, **table_options)
+    g = slot_geometry(**options)
+    cx, cy, cz = g["center"]
+    half_x = g["peg_size"][0] / 2.0          # cavity half-width (peg + gap)
+    half_z = g["peg_size"][2] / 2.0
+    wall, length = g["wall"], g["slot_length"]
+    # The slot starts 0.05 m behind the peg's rear face and runs along +y.
+    y0 = cy - g["peg_half"][1] - 0.05
+    ym = y0 + length / 2.0
+    rgba = (0.35, 0.4, 0.5, 1.0)
+    boxes = {
+        "slot_floor": ((cx, ym, cz - half_z - wall / 2), (half_x + wall, length / 2, wall / 2)),
+        "slot_left": ((cx - half_x - wall / 2, ym, cz), (wall / 2, length / 2, half_z)),
+        "slot_right": ((cx + half_x + wall / 2, ym, cz), (wall / 2, length / 2, half_z)),
+        "slot_back": ((cx, y0 - wall / 2, cz), (half_x + wall, wall / 2, half_z + wall)),
+    }
+    lip = (half_x + wall - g["slit"] / 2) / 2     # each top lip spans from the slit to the outer wall
+    for side, sign in (("left", -1), ("right", 1)):
+        boxes[f"slot_lip_{side}"] = ((cx + sign * (g["slit"] / 2 + lip), ym, cz + half_z + wall / 2),
+                                     (lip, length / 2, wall / 2))
+    for name, (center, half) in boxes.items():
+        geom = static_box(spec, name, center, half, rgba=rgba)
+        geom.friction = [g["friction"], 0.005, 0.0001]
+    flange = spec.body("flange")
+    peg = flange.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, float(g["peg_offset"])],
+                          size=[float(v) for v in g["peg_half"]], rgba=[0.8, 0.5, 0.2, 1.0], mass=0.0)
+    apply_contact_settings(peg)
+    peg.friction = [g["friction"], 0.005, 0.0001]
+    # The stem only carries the peg: narrower than the slit by a millimetre a side, it never
+    # touches the lips within the slot's clearance, so it takes no part in contact.
+    stem = flange.add_geom(name="peg_stem", type=mujoco.mjtGeom.mjGEOM_BOX,
+                           pos=[0.0, 0.0, float(g["stem_length"]) / 2], mass=0.0,
+                           size=[g["slit"] / 2 - 0.001, float(g["peg_half"][1]), float(g["stem_length"]) / 2])
+    stem.contype = stem.conaffinity = 0
