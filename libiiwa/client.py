@@ -73,6 +73,7 @@ class LibIiwa:
         self._lock = threading.RLock()   # one whole method at a time: some send several frames
         self._state = RobotState.initial()
         self._last_error = Error.NO_ERROR
+        self._cabinet_error = Error.NO_ERROR   # the cabinet's sticky code as of the last reply (−10 at start)
         self._running = True
         self.last_round_trip = math.nan  # seconds, of the most recent exchange
         self._link: Optional[Link] = None
@@ -121,13 +122,13 @@ class LibIiwa:
                 reply = self._link.exchange(frame)
             self.last_round_trip = time.perf_counter() - start
             self._state = RobotState.from_frame(reply)
-            self._last_error = self._state.last_error
+            self._last_error = self._cabinet_error = self._state.last_error
             return self._state
 
     def _send(self, code: Command, *args: float) -> bool:
         """One command: True if the cabinet accepted it; refused → CommandRejected or False."""
         with self._lock:
-            before = self._state.last_error
+            before = self._cabinet_error
             state = self._exchange(command_frame(code, *args))
             if state.command_status:
                 return True

@@ -15,7 +15,7 @@ from typing import Iterable, Optional, Sequence
 
 import numpy as np
 
-from .errors import LinkClosed, LinkError, LinkTimeout, PeerRefused
+from .errors import LinkClosed, LinkError, LinkTimeout
 from .protocol import Codec
 
 __all__ = ["Link", "read_exactly", "PeerFilter"]

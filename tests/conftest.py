@@ -1,0 +1,43 @@
+"""Shared fixtures. The fake cabinet used by the protocol/client tests lives in wire_peer.py."""
+
+from __future__ import annotations
+
+import pytest
+
+from libiiwa import LibIiwa
+from wire_peer import HOST, WirePeer
+
+
+@pytest.fixture
+def make_peer():
+    """``make_peer(**options)`` → a WirePeer (not yet listening or dialling), closed after the test."""
+    peers = []
+
+    def make(**options) -> WirePeer:
+        peer = WirePeer(**options)
+        peers.append(peer)
+        return peer
+
+    yield make
+    for peer in peers:
+        peer.close()
+
+
+@pytest.fixture
+def wire(make_peer):
+    """``wire(client_options=None, **peer_options)`` → (client, peer): ``LibIiwa.connect`` to a
+    listening WirePeer of the same precision. Every exchange is bounded (timeout 5 s by default);
+    clients are shut down before their peers close."""
+    clients = []
+
+    def make(client_options=None, **peer_options):
+        peer = make_peer(**peer_options).listen()
+        options = {"timeout": 5.0, "connect_timeout": 5.0, "double_precision": peer.double_precision}
+        options.update(client_options or {})
+        client = LibIiwa.connect(HOST, peer.port, **options)
+        clients.append(client)
+        return client, peer
+
+    yield make
+    for client in clients:
+        client.shutdown()
