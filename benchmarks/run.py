@@ -1,0 +1,219 @@
+"""Performance of the client and the emulator, each figure beside a baseline measured in the same run.
+
+    python benchmarks/run.py            # everything, a table at the end
+    python benchmarks/run.py --quick    # shorter runs
+
+1. Poll round trip: LibIiwa → daemon (another process, realtime physics running), beside a bare
+   loopback echo of the same frame sizes (the floor).
+2. Servo streaming: a 1 kHz loop of joint targets in the servo interface against the daemon.
+3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control and
+   Cartesian impedance with the peg in the slot.
+4. Start-up and footprint: client import time, daemon ready-to-accept time, daemon RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from libiiwa import ControlInterface, ControlMode, LibIiwa, MotionType  # noqa: E402
+from libiiwa.link import read_exactly  # noqa: E402
+
+
+def percentiles(samples):
+    a = np.asarray(samples) * 1e6
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+@contextmanager
+def daemon(*extra):
+    process = subprocess.Popen([sys.executable, "-m", "cabinet_emulator", "--port", "0", "--log-level", "WARNING",
+                                *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    started = time.perf_counter()
+    try:
+        line = process.stdout.readline()
+        ready = time.perf_counter() - started
+        match = re.search(r"listening on ([\d.]+):(\d+)", line)
+        if not match:
+            raise RuntimeError(f"daemon did not start: {line!r}")
+        yield process, match.group(1), int(match.group(2)), ready
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+def echo_floor(count: int, command_size: int = 32, state_size: int = 152):
+    """Round trips of a bare Python loopback echo: request of command_size, reply of state_size."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    reply = bytes(state_size)
+
+    def serve():
+        conn, _ = server.accept()
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        try:
+            while True:
+                read_exactly(conn, command_size)
+                conn.sendall(reply)
+        except Exception:
+            conn.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    client = socket.create_connection(server.getsockname())
+    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    request = bytes(command_size)
+    times = []
+    for _ in range(count):
+        start = time.perf_counter()
+        client.sendall(request)
+        read_exactly(client, state_size)
+        times.append(time.perf_counter() - start)
+    client.close()
+    server.close()
+    return times
+
+
+def bench_poll(count: int):
+    with daemon("--clock", "realtime") as (_, host, port, _ready):
+        with LibIiwa.connect(host, port, timeout=5) as iiwa:
+            for _ in range(200):
+                iiwa.state()
+            times = []
+            begin = time.perf_counter()
+            for _ in range(count):
+                start = time.perf_counter()
+                iiwa.state()
+                times.append(time.perf_counter() - start)
+            rate = count / (time.perf_counter() - begin)
+    floor = echo_floor(count)
+    return percentiles(times), rate, percentiles(floor)
+
+
+def bench_servo(seconds: float):
+    with daemon("--clock", "realtime") as (_, host, port, _ready):
+        with LibIiwa.connect(host, port, timeout=5) as iiwa:
+            iiwa.set_control_interface(ControlInterface.SERVO)
+            q0 = iiwa.state().joint_position.copy()
+            period = 1e-3
+            cycles = int(seconds / period)
+            late = 0
+            start = time.perf_counter()
+            next_due = start
+            for k in range(cycles):
+                target = q0.copy()
+                target[0] += 0.2 * math.sin(2 * math.pi * 0.5 * k * period)
+                iiwa.command_joint_position(target)
+                now = time.perf_counter()
+                if now - next_due > 2e-3:
+                    late += 1
+                next_due += period
+                pause = next_due - time.perf_counter()
+                if pause > 0:
+                    time.sleep(pause)
+            elapsed = time.perf_counter() - start
+    return cycles / elapsed, late / cycles
+
+
+def bench_simulation(seconds: float):
+    from cabinet_emulator.cabinet import Cabinet
+    from cabinet_emulator.scenes import peg_tool
+    from libiiwa.protocol import Command, command_frame
+
+    results = {}
+    cabinet = Cabinet(clock="manual")
+    start = time.perf_counter()
+    simulated = 0.0
+    targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
+    while simulated < seconds:
+        for target in targets:
+            cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
+            cabinet.advance(2.5)
+            simulated += 2.5
+    results["ptp_position"] = simulated / (time.perf_counter() - start)
+
+    cabinet = Cabinet(clock="manual", scene="slot", tools=[("peg", peg_tool())])
+    for frame in (command_frame(Command.SET_TOOL, 0),
+                  command_frame(Command.SET_CARTESIAN_STIFFNESS, 3500, 3500, 3500, 200, 200, 200, 100),
+                  command_frame(Command.SET_CONTROL_MODE, ControlMode.CARTESIAN_IMPEDANCE),
+                  command_frame(Command.SET_CONTROL_INTERFACE, ControlInterface.SERVO),
+                  command_frame(Command.SET_MOTION_TYPE, MotionType.LIN)):
+        cabinet.handle(frame)
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    simulated = 0.0
+    while simulated < seconds:
+        tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
+        step = [rng.uniform(-10, 10), 10.0, rng.uniform(-10, 10)]
+        cabinet.handle(command_frame(Command.CARTESIAN_POSE, *(tcp + step), math.nan, math.nan, math.nan))
+        cabinet.advance(1 / 15)
+        simulated += 1 / 15
+    results["slot_cartesian_impedance"] = simulated / (time.perf_counter() - start)
+    return results
+
+
+def bench_startup():
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import libiiwa"], check=True, cwd=ROOT)
+    import_with_python = time.perf_counter() - start
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    bare_python = time.perf_counter() - start
+    with daemon("--clock", "realtime") as (process, _host, _port, ready):
+        time.sleep(0.5)
+        with open(f"/proc/{process.pid}/status") as status:
+            rss = next(int(line.split()[1]) for line in status if line.startswith("VmRSS")) / 1024
+    return import_with_python - bare_python, bare_python, ready, rss
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    polls = 3000 if args.quick else 20000
+    rows = []
+    poll, rate, floor = bench_poll(polls)
+    rows.append(("poll round trip p50", f"{poll['p50']:.0f} µs", f"echo floor p50 {floor['p50']:.0f} µs",
+                 f"{poll['p50'] / floor['p50']:.2f}× floor (target ≤ 2.5×)"))
+    rows.append(("poll round trip p99", f"{poll['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs",
+                 "target ≤ 500 µs"))
+    rows.append(("poll round trip max", f"{poll['max']:.0f} µs", f"echo floor max {floor['max']:.0f} µs", ""))
+    rows.append(("polls per second", f"{rate:.0f}", f"echo {1e6 / floor['p50']:.0f} (from p50)", ""))
+    servo_rate, late = bench_servo(2.0 if args.quick else 10.0)
+    rows.append(("servo streaming rate", f"{servo_rate:.0f} Hz", "loop target 1000 Hz", "target ≥ 990 Hz"))
+    rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 1 %"))
+    sim = bench_simulation(5.0 if args.quick else 20.0)
+    rows.append(("real-time factor, PTP, position", f"{sim['ptp_position']:.1f}×", "wall clock = 1×", "target ≥ 50×"))
+    rows.append(("real-time factor, slot, Cartesian imp.", f"{sim['slot_cartesian_impedance']:.1f}×",
+                 "wall clock = 1×", "target ≥ 20×"))
+    import_time, bare, ready, rss = bench_startup()
+    rows.append(("client import time", f"{import_time * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
+    rows.append(("daemon ready to accept", f"{ready * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
+    rows.append(("daemon RSS", f"{rss:.0f} MiB", "", ""))
+    print(f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}\n")
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(cell.ljust(width) for cell, width in zip(row, widths)))
+
+
+if __name__ == "__main__":
+    main()
