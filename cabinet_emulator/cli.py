@@ -11,6 +11,7 @@ from typing import List, Optional
 
 import numpy as np
 
+from libiiwa.link import PeerFilter
 from libiiwa.protocol import DEFAULT_PORT, Codec
 from libiiwa.transforms import abc_to_matrix
 
@@ -21,11 +22,26 @@ from .world import SCENES
 log = logging.getLogger("cabinet_emulator")
 
 
+def _port(text: str) -> int:
+    if not text.isdigit() or not 0 <= int(text) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 0..65535, got {text!r}")
+    return int(text)
+
+
 def _address(text: str):
     host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    # Port 0 cannot be dialled; out-of-range ports would otherwise be wrapped or fail in the thread.
+    if not host or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT with a port 1..65535, got {text!r}")
     return host.strip("[]"), int(port)
+
+
+def _network(text: str) -> str:
+    try:
+        PeerFilter([text])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an IP address or network, got {text!r}") from None
+    return text
 
 
 def _tool(text: str):
@@ -49,8 +65,8 @@ def parser() -> argparse.ArgumentParser:
         "An emulated KUKA Sunrise cabinet running the libiiwa application on a simulated LBR iiwa."))
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1; anything else exposes a robot to the network)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
-    p.add_argument("--allow", action="append", default=[], metavar="ADDRESS",
+    p.add_argument("--port", type=_port, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
+    p.add_argument("--allow", action="append", type=_network, default=[], metavar="ADDRESS",
                    help="only serve peers from this address or network (repeatable)")
     p.add_argument("--connect", type=_address, metavar="HOST:PORT",
                    help="act like the real cabinet: dial a listening workstation and redial when it leaves")

@@ -57,6 +57,7 @@ class CabinetServer:
         self._listener: Optional[socket.socket] = None
         self._peer: Optional[socket.socket] = None
         self._peer_lock = threading.Lock()
+        self._peer_free = threading.Condition(self._peer_lock)   # notified when the peer is dropped
         self._running = threading.Event()
         self._stopping = threading.Event()   # wakes the connect role's retry wait on stop()
         self._thread: Optional[threading.Thread] = None
@@ -119,7 +120,7 @@ class CabinetServer:
                 log.warning("refused %s: not on the allow-list", address[0])
                 sock.close()
                 continue
-            if self._peer is not None:
+            if not self._claim(sock):
                 log.warning("refused %s:%d: a peer is already being served", *address[:2])
                 sock.close()
                 continue
@@ -139,12 +140,27 @@ class CabinetServer:
 
     # -- one peer -------------------------------------------------------------------------------
 
-    def _serve(self, sock: socket.socket, address) -> None:
-        with self._peer_lock:
+    def _claim(self, sock: socket.socket, wind_up: float = 2.0) -> bool:
+        """Make ``sock`` the served peer unless another one is being served.
+
+        A peer that has already closed its end is not being served any more, only wound up (the
+        arm is being stopped): a workstation that reconnects at once waits for that instead of
+        being refused.
+        """
+        with self._peer_free:
+            if self._peer is not None and _peer_gone(self._peer):
+                self._peer_free.wait_for(lambda: self._peer is None, timeout=wind_up)
             if self._peer is not None:
-                sock.close()
-                return
+                return False
             self._peer = sock
+            return True
+
+    def _serve(self, sock: socket.socket, address) -> None:
+        # The accept loop claims its peer before starting this thread, so peers are served in
+        # the order they connected; the connect role claims here.
+        if self._peer is not sock and not self._claim(sock):
+            sock.close()
+            return
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sessions += 1
         self.cabinet.new_session()
@@ -174,6 +190,7 @@ class CabinetServer:
                     sock.close()
                 return
             self._peer = None
+            self._peer_free.notify_all()
         try:
             peer.shutdown(socket.SHUT_RDWR)
         except OSError:

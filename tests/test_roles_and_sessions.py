@@ -1,0 +1,334 @@
+"""Transport roles and sessions of the emulator.
+
+Roles: the daemon's ``--connect`` mode plays the real cabinet, dialling a listening workstation
+(our ``LibIiwa.listen`` or a stand-in that talks like the original Python API) and redialling after
+it leaves. Sessions (in-process ``Emulator``, manual clock unless the test needs a running one):
+one peer at a time, a fresh session per peer, a vanished peer stops the arm.
+
+Only 127.0.0.1; every socket and client has a timeout; daemons are killed by their fixture.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from cabinet_emulator import Emulator
+from libiiwa import LibIiwa, LinkError
+from libiiwa.errors import CommandRejected
+from libiiwa.protocol import Command, Error, ExecutionType, MotionType
+from original_style_workstation import OriginalStyleWorkstation
+from test_daemon import daemon  # noqa: F401  (the fixture)
+from wire_peer import free_port
+
+pytestmark = pytest.mark.timeout(60)
+
+HOST = "127.0.0.1"
+SERVED_WITHIN = 5.0    # s a new peer may wait to be served after the previous one left
+
+
+def listen(port: int, **options) -> LibIiwa:
+    options.setdefault("accept_timeout", 15.0)
+    options.setdefault("timeout", 10.0)
+    return LibIiwa.listen(HOST, port, **options)
+
+
+def wait_until(condition, timeout: float, interval: float = 0.01) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(interval)
+    return condition()
+
+
+# -- the cabinet's role: --connect ------------------------------------------------------------------
+
+def test_connect_mode_dials_a_listening_libiiwa_started_after_it(daemon):
+    port = free_port()
+    d = daemon("--connect", f"{HOST}:{port}", "--clock", "fast")
+    assert (d.role, d.host, d.port) == ("connecting to", HOST, port)
+    time.sleep(0.5)                                   # it has been dialling nobody for a while
+    with listen(port) as iiwa:
+        state = iiwa.state()
+        assert state.last_error == Error.NO_ERROR
+        assert state.is_ready_to_move
+        target = state.joint_position + [0, 0, 0, 0, 0, 0.15, 0]
+        assert iiwa.command_joint_position(target)
+        assert iiwa.wait_motion_done(timeout=20.0)
+        assert np.allclose(iiwa.state().joint_position, target, atol=1e-3)
+
+
+def test_connect_mode_redials_after_the_workstation_leaves(daemon):
+    port = free_port()
+    d = daemon("--connect", f"{HOST}:{port}", "--clock", "fast")
+    with listen(port) as first:
+        start = first.state().joint_position
+        with pytest.raises(CommandRejected) as refused:
+            first.set_tool(0)                         # no --tool: nothing to attach
+        assert refused.value.error == Error.INVALID_CONFIGURATION_ERROR
+        target = start + [0, 0, 0, 0, 0.2, 0, 0]
+        assert first.command_joint_position(target)
+        assert first.wait_motion_done(timeout=20.0)
+    time.sleep(0.3)                                   # nobody listens: the daemon keeps redialling
+    with listen(port) as second:                      # same port, a new LibIiwa.listen session
+        state = second.state()
+        assert state.last_error == Error.NO_ERROR     # fresh session
+        assert np.allclose(state.joint_position, target, atol=1e-3)   # the arm stayed where it was
+    assert d.process.poll() is None
+
+
+def test_original_style_workstation_drives_the_connect_mode_daemon(daemon):
+    with OriginalStyleWorkstation(HOST, 0, timeout=10.0) as workstation:
+        daemon("--connect", f"{HOST}:{workstation.port}", "--clock", "fast")
+        workstation.accept()
+
+        state = workstation.poll()                    # 32 zero bytes out, one recv(304) of 152 bytes in
+        assert len(state) == 38
+        assert state[0] == 0.0                        # a poll answers status 0
+        assert workstation.last_error == Error.NO_ERROR
+        home = np.array(workstation.joint_position())
+        assert np.all(np.isfinite(home))
+
+        target = home + [0.3, 0, 0, 0, 0, 0, -0.3]
+        assert workstation.command(Command.JOINT_POSITION, *target) is True
+        assert workstation.has_active_motion()
+        deadline = time.monotonic() + 20.0
+        while True:                                   # poll until slot 37 (has active motion) reads 0
+            workstation.poll()
+            if not workstation.has_active_motion():
+                break
+            assert time.monotonic() < deadline, "the joint move did not end"
+            time.sleep(0.01)
+        assert np.allclose(workstation.joint_position(), target, atol=1e-3)
+
+        outside = list(target)
+        outside[0] = 3.0                              # beyond A1's ±170°
+        assert workstation.command(Command.JOINT_POSITION, *outside) is False
+        assert workstation.last_error == Error.VALUE_ERROR
+        assert np.allclose(workstation.joint_position(), target, atol=1e-3)   # nothing moved
+
+        workstation.poll()                            # the error code is sticky ...
+        assert workstation.last_error == Error.VALUE_ERROR
+        assert workstation.command(Command.SET_DESIRED_JOINT_VELOCITY_REL, 0.5) is True
+        assert workstation.last_error == Error.VALUE_ERROR   # ... even across accepted commands
+        assert workstation.command(Command.SET_TOOL, 0) is False   # no tools configured: −16
+        assert workstation.last_error == Error.INVALID_CONFIGURATION_ERROR   # each refusal overwrites it
+        assert workstation.command(999) is False                   # unknown code: no new error code
+        assert workstation.last_error == Error.INVALID_CONFIGURATION_ERROR
+
+
+def test_original_style_workstation_in_double_precision(daemon):
+    with OriginalStyleWorkstation(HOST, 0, double_precision=True, timeout=10.0) as workstation:
+        daemon("--connect", f"{HOST}:{workstation.port}", "--double", "--clock", "fast")
+        workstation.accept()
+        assert len(workstation.poll()) == 38          # one recv(304) now returns the whole 304 bytes
+        assert workstation.last_error == Error.NO_ERROR
+
+
+# -- sessions ---------------------------------------------------------------------------------------
+
+def served_client(emulator: Emulator, **options) -> LibIiwa:
+    """A client the emulator serves (its first poll answered), retrying while the last session winds up."""
+    options.setdefault("timeout", 5.0)
+    deadline = time.monotonic() + SERVED_WITHIN
+    while True:
+        iiwa = emulator.client(**options)
+        try:
+            iiwa.state()
+            return iiwa
+        except LinkError:
+            iiwa.shutdown()
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)
+
+
+def watch_peer_lost(emulator: Emulator) -> threading.Event:
+    """An event set once the server has ended a session (after the cabinet's peer_lost())."""
+    lost = threading.Event()
+    peer_lost = emulator.cabinet.peer_lost
+
+    def wrapped() -> None:
+        peer_lost()
+        lost.set()
+
+    emulator.cabinet.peer_lost = wrapped
+    return lost
+
+
+def raw_exchange(sock: socket.socket, *values: float) -> tuple:
+    """One float32 command frame out, one state frame read exactly."""
+    sock.sendall(struct.pack("!8f", *(list(values) + [0.0] * (8 - len(values)))))
+    reply = b""
+    while len(reply) < 152:
+        chunk = sock.recv(152 - len(reply))
+        assert chunk, "the emulator closed the connection"
+        reply += chunk
+    return struct.unpack("!38f", reply)
+
+
+def ptp_seconds(emulator: Emulator, iiwa: LibIiwa, target, step: float = 0.01) -> float:
+    """Simulated time an asynchronous joint move to ``target`` takes (manual clock)."""
+    began = emulator.arm.time
+    assert iiwa.command_joint_position(target)
+    assert iiwa.state().has_active_motion            # asynchronous: answered while moving
+    while iiwa.state().has_active_motion:
+        emulator.advance(step)
+        assert emulator.arm.time - began < 30.0
+    return emulator.arm.time - began
+
+
+def test_one_peer_at_a_time():
+    with Emulator() as emulator:
+        first = emulator.client(timeout=5.0)
+        home = first.state().joint_position
+
+        second = emulator.client(timeout=5.0)
+        with pytest.raises(LinkError):               # closed at once: its first request fails
+            second.state()
+        with socket.create_connection(emulator.address, timeout=5.0) as idle:
+            assert idle.recv(1) == b""               # closed without sending anything
+
+        assert first.set_desired_joint_velocity_rel(0.5)   # the first peer is still served
+        assert first.command_joint_position(home + [0.1, 0, 0, 0, 0, 0, 0])
+        emulator.advance(2.0)
+        assert np.allclose(first.state().joint_position, home + [0.1, 0, 0, 0, 0, 0, 0], atol=1e-4)
+        assert emulator.server.sessions == 1
+
+        first.shutdown()
+        third = served_client(emulator)
+        assert third.state().last_error == Error.NO_ERROR
+        assert emulator.server.sessions == 2
+
+
+def test_a_new_peer_gets_a_fresh_session_and_the_arm_stays():
+    probe = np.eye(4)
+    probe[2, 3] = 0.1                                # a 100 mm tool along the flange z
+    with Emulator(tools=[("probe", probe)]) as emulator:
+        first = emulator.client(timeout=5.0)
+        home = first.state().joint_position
+        assert first.set_desired_joint_velocity_rel(0.25)
+        slow = ptp_seconds(emulator, first, home + [1.0, 0, 0, 0, 0, 0, 0])
+        assert first.set_tool(0)
+        assert first.set_motion_type(MotionType.CIRC)
+        with pytest.raises(CommandRejected) as refused:           # 103 is no CIRC motion
+            first.command_cartesian_pose(first.state().tcp_position)
+        assert refused.value.error == Error.INVALID_CONFIGURATION_ERROR
+        assert first.set_execution_type(ExecutionType.SYNCHRONOUS)
+        left = first.state()
+        first.shutdown()
+
+        second = served_client(emulator)
+        state = second.state()
+        assert state.last_error == Error.NO_ERROR                 # last error back to −10
+        assert np.allclose(state.joint_position, left.joint_position, atol=1e-4)   # the arm stayed
+        assert not state.has_active_motion
+        assert np.linalg.norm(state.tcp_position - left.tcp_position) == pytest.approx(0.1, abs=1e-4)  # no tool
+        fast = ptp_seconds(emulator, second, home)                # asynchronous again, full speed again
+        assert fast < 0.6 * slow
+        assert second.command_cartesian_pose(second.state().tcp_position)   # motion type PTP again
+        emulator.advance(1.0)
+        settings = emulator.cabinet.settings
+        assert (settings.motion_type, settings.execution_type, settings.joint_velocity_rel, settings.tool) == \
+            (MotionType.PTP, ExecutionType.ASYNCHRONOUS, 1.0, -1)
+
+
+def test_a_peer_vanishing_mid_asynchronous_motion_stops_the_arm():
+    with Emulator() as emulator:
+        lost = watch_peer_lost(emulator)
+        first = emulator.client(timeout=5.0)
+        start = first.state().joint_position
+        target = start + [1.0, 0, 0, 0, 0, 0, 0]
+        assert first.command_joint_position(target)
+        emulator.advance(0.3)
+        moving = first.state()
+        assert moving.has_active_motion and abs(moving.joint_velocity[0]) > 0.1
+        first.shutdown()
+        assert lost.wait(5.0)
+
+        emulator.advance(2.0)                         # far longer than the rest of the planned motion
+        assert not emulator.arm.motion_active
+        stopped = emulator.arm.q.copy()
+        assert abs(stopped[0] - target[0]) > 0.2      # braked, did not go on to the target
+        assert stopped[0] > moving.joint_position[0]  # (braking carries it a little further)
+
+        second = served_client(emulator)
+        state = second.state()
+        assert not state.has_active_motion
+        assert np.abs(state.joint_velocity).max() < 1e-3
+        assert np.allclose(state.joint_position, stopped, atol=1e-4)
+        emulator.advance(1.0)
+        assert np.allclose(second.state().joint_position, stopped, atol=1e-4)   # at rest
+
+
+def test_a_peer_vanishing_mid_synchronous_motion_stops_the_arm_and_the_next_is_served():
+    # With the manual clock the synchronous motion would run inside handle(); a running clock
+    # leaves the server waiting for the motion while the peer goes away.
+    with Emulator(clock="realtime") as emulator:
+        lost = watch_peer_lost(emulator)
+        with socket.create_connection(emulator.address, timeout=5.0) as raw:
+            start = np.array(raw_exchange(raw)[1:8])
+            assert raw_exchange(raw, Command.SET_EXECUTION_TYPE, ExecutionType.SYNCHRONOUS)[0] == 1.0
+            target = start + [1.5, 0, 0, 0, 0, 0, 0]          # ~1.5 s of motion
+            raw.sendall(struct.pack("!8f", Command.JOINT_POSITION, *target))
+        gone = time.monotonic()                               # closed right after sending
+        assert lost.wait(5.0)
+        noticed = time.monotonic() - gone
+        assert noticed < 1.0                                  # well before the motion would have ended
+        assert emulator.cabinet.settings.last_error == Error.SYNCHRONOUS_MOTION_ERROR
+        assert wait_until(lambda: not emulator.arm.motion_active, 5.0)
+        stopped = emulator.arm.q.copy()
+        assert abs(stopped[0] - start[0]) < 0.2              # stopped near the start (measured: < 1e-6 rad)
+
+        second = served_client(emulator)
+        state = second.state()
+        assert state.last_error == Error.NO_ERROR             # a fresh session
+        assert not state.has_active_motion
+        assert np.abs(state.joint_velocity).max() < 1e-2
+        assert np.allclose(state.joint_position, stopped, atol=1e-3)
+
+
+@pytest.mark.parametrize("sent", [1, 16, 31])
+def test_a_peer_vanishing_mid_frame_leaves_the_emulator_serving(sent):
+    with Emulator() as emulator:
+        lost = watch_peer_lost(emulator)
+        before = emulator.arm.q.copy()
+        frame = struct.pack("!8f", Command.JOINT_POSITION, *(before + [0.5, 0, 0, 0, 0, 0, 0]))
+        with socket.create_connection(emulator.address, timeout=5.0) as raw:
+            raw_exchange(raw)                                 # one whole exchange first
+            raw.sendall(frame[:sent])
+        assert lost.wait(5.0)
+        emulator.advance(1.0)
+        assert not emulator.arm.motion_active                 # the half command did nothing
+        assert np.allclose(emulator.arm.q, before, atol=1e-4)
+
+        iiwa = served_client(emulator)
+        assert iiwa.state().last_error == Error.NO_ERROR
+        assert iiwa.command_joint_position(before + [0.1, 0, 0, 0, 0, 0, 0])
+        emulator.advance(1.5)
+        assert np.allclose(iiwa.state().joint_position, before + [0.1, 0, 0, 0, 0, 0, 0], atol=1e-4)
+
+
+@pytest.mark.parametrize("leave", ["shutdown", "reset"])
+def test_the_port_is_free_for_the_next_peer_at_once(leave):
+    """A workstation that reconnects right after leaving is served, not refused as a second peer."""
+    with Emulator() as emulator:
+        waits = []
+        for _ in range(40):
+            with socket.create_connection(emulator.address, timeout=5.0) as raw:
+                assert raw_exchange(raw)[34] == Error.NO_ERROR
+                if leave == "reset":                          # leave with a TCP reset, not a FIN
+                    raw.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            left = time.monotonic()
+            iiwa = emulator.client(timeout=5.0)
+            iiwa.state()                                      # served at the first attempt
+            waits.append(time.monotonic() - left)
+            iiwa.shutdown()
+        assert emulator.server.sessions == 80
+        assert max(waits) < SERVED_WITHIN
