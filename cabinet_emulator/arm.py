@@ -131,7 +131,9 @@ class Arm:
 
     def _start(self, motion, breakable: bool = True) -> None:
         self._drop_servos()
-        self._motion, self._elapsed, self._breakable = motion, 0.0, breakable
+        # A motion starts from the reference the last tick used, i.e. its t = 0 is one tick ago:
+        # sampling it at 0 again would hold the reference for a tick (a v·dt step back).
+        self._motion, self._elapsed, self._breakable = motion, self.dt, breakable
         if breakable:
             self.broken = self.failed = False
             self._started()
@@ -156,7 +158,7 @@ class Arm:
         """Brake whatever moves to standstill as fast as the axes allow, and end any servo."""
         self._drop_servos()
         if np.abs(self.reference.qd).max() > _AT_REST or np.abs(self.reference.qdd).max() > _AT_REST:
-            self._motion, self._elapsed = Brake(self.reference, self.full_limits), 0.0
+            self._motion, self._elapsed = Brake(self.reference, self.full_limits), self.dt
         else:
             self._motion = None
         self._breakable = False

@@ -29,7 +29,7 @@ from .overlays import ForcePattern
 from .parameters import parameter_handlers
 from .motion import CartesianLimits, JointLimits, MotionError, lin_rel_goal
 from .settings import Settings
-from .refusals import Refused, check_finite, check_index, check_range
+from .refusals import Refused, check_finite, check_index, check_range, round_half_up
 from .world import World
 
 __all__ = ["Cabinet", "Refused", "DEFAULT_HOME"]
@@ -125,12 +125,12 @@ class Cabinet:
 
     def _process(self, command: np.ndarray):
         code = command[0]
-        if not math.isfinite(code) or code == 0:
+        if math.isnan(code) or code == 0:
             return False, None            # a poll (or a code that is no number) answers status 0
         if code < 0:
             # The original application ends on a negative code; refuse it and keep serving instead.
             return self._refuse(Refused(Error.VALUE_ERROR, f"negative command code {code}")), None
-        rounded = round(code)
+        rounded = round_half_up(code) if math.isfinite(code) else None
         handler = self._handlers.get(rounded)
         if handler is None:
             log.warning("unknown command code %s", code)
@@ -303,7 +303,7 @@ class Cabinet:
         value = args[0]
         if not math.isfinite(value):
             raise Refused(Error.VALUE_ERROR, f"tool index {value} is not a number")
-        index = int(round(value))
+        index = round_half_up(value)
         names = [name for name, _ in self.tools] or [""]   # an empty list reads as one unnamed tool
         if index >= len(names):
             raise Refused(Error.VALUE_ERROR, f"tool index {index} not in 0..{len(names) - 1}")

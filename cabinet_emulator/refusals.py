@@ -9,7 +9,7 @@ import numpy as np
 
 from libiiwa.protocol import Error
 
-__all__ = ["Refused", "check_finite", "check_range", "check_index"]
+__all__ = ["Refused", "check_finite", "check_range", "check_index", "round_half_up"]
 
 
 class Refused(Exception):
@@ -38,8 +38,14 @@ def check_range(values, what: str, low: float, high: float = math.inf, low_open:
     return array
 
 
+def round_half_up(value: float) -> int:
+    """Java's Math.round, as the original rounds codes and indices: ties go towards +∞ (Python's
+    round() would send 102.5 to 102 and 6.5 to 6, the original to 103 and 7). Finite values only."""
+    return int(math.floor(value + 0.5))
+
+
 def check_index(value: float, count: int, what: str, error: Error = Error.VALUE_ERROR) -> int:
     """A rounded index in 0..count-1 (the original rounds the value it receives)."""
-    if not math.isfinite(value) or not 0 <= round(value) < count:
+    if not math.isfinite(value) or not 0 <= round_half_up(value) < count:
         raise Refused(error, f"{what} index {value} not in 0..{count - 1}")
-    return int(round(value))
+    return round_half_up(value)
