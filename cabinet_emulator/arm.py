@@ -23,6 +23,11 @@ __all__ = ["Arm"]
 
 log = logging.getLogger("cabinet_emulator.arm")
 
+# Safety supervision: a joint faster than this share of its rated speed (or predicted to be within
+# the next tick) and faster than commanded stops the arm, as KUKA's safety controller monitors
+# axis speed; the plant's speed saturation is the last resort behind it.
+SAFETY_SPEED = 0.97
+
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
 _AT_REST = 1e-6  # rad/s
@@ -70,6 +75,9 @@ class Arm:
         self.on_motion_end: Optional[Callable[[], None]] = None
         self.broken = False          # the last standard motion was broken by a monitor
         self.failed = False          # the last motion was aborted by an error (e.g. a controller limit)
+        self._safe_speed = SAFETY_SPEED * model.v_max
+        self._speed_reserve = (1.0 - SAFETY_SPEED) * model.v_max
+        self._safety_braking = False
 
     # -- measurements ---------------------------------------------------------------------------
 
@@ -211,6 +219,38 @@ class Arm:
             if any(monitor(self) for monitor in self.monitors):
                 self.broken = True
                 self.stop()
+        self._supervise()
+
+    def _supervise(self) -> None:
+        """Stop the arm when a joint nears its rated speed without being commanded to (an impedance
+        mode yielding to a push or an overlay on a free DOF); planned motions may use the full speed."""
+        if self._safety_braking:
+            if self._motion is None:
+                self._safety_braking = False
+            return
+        world = self.world
+        speed = np.maximum(np.abs(world.qd), np.abs(world.qd + world.qdd * self.dt))
+        runaway = (speed > self._safe_speed) & (speed > np.abs(self.reference.qd) + self._speed_reserve)
+        if runaway.any():
+            joint = int(np.flatnonzero(runaway)[0])
+            self.safety_stop(f"safety stop: joint A{joint + 1} at {world.qd[joint]:.3f} rad/s, "
+                             f"commanded {self.reference.qd[joint]:.3f} rad/s, near its speed limit")
+
+    def safety_stop(self, reason: str) -> None:
+        """Brake from where the arm actually is under stiff position control, whatever the mode.
+
+        The next motion (or mode change) brings the configured controller back."""
+        self._drop_servos()
+        actual = JointReference(self.world.q, self.world.qd, _ZEROS)
+        self.reference = actual
+        self.controller = PositionController(self.model)
+        self.controller.time = self.world.time
+        self._motion, self._elapsed, self._breakable = Brake(actual, self.full_limits), 0.0, False  # starts now
+        self._safety_braking = True
+        self.failed = True
+        log.warning("%s", reason)
+        if self.on_motion_error is not None:
+            self.on_motion_error(reason)
 
     def _next_reference(self) -> JointReference:
         dt = self.dt

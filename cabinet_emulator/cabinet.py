@@ -78,6 +78,8 @@ class Cabinet:
         self.clock = make_clock(clock, self.arm.tick, timestep, self.lock)
         self._handlers: Dict[int, Callable[[np.ndarray], Optional[float]]] = self._dispatch_table()
         self.last_refusal = ""
+        self._measured = np.zeros(STATE_LENGTH)
+        self._measured_key = None
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -176,22 +178,31 @@ class Cabinet:
         self.last_refusal = message
 
     def state_frame(self, status: bool) -> np.ndarray:
-        world, arm = self.world, self.arm
-        frame = np.zeros(STATE_LENGTH)
+        arm = self.arm
+        frame = self._measurements().copy()
         i = StateIndex
         frame[i.STATUS] = 1.0 if status else 0.0
-        frame[i.JOINT_POSITION] = world.q
-        frame[i.JOINT_VELOCITY] = world.qd
-        frame[i.JOINT_TORQUE] = world.external_torque()
-        position, rotation = arm.tcp_pose()
-        frame[i.CARTESIAN_POSITION] = position * 1000.0
-        frame[i.CARTESIAN_ORIENTATION] = matrix_to_abc(rotation)
-        frame[28:34] = world.flange_wrench()
         frame[i.LAST_ERROR] = int(self.settings.last_error)
         frame[i.HAS_FIRED_CONDITION] = 1.0 if arm.broken else 0.0
         frame[i.IS_READY_TO_MOVE] = 1.0
         frame[i.HAS_ACTIVE_MOTION] = 1.0 if arm.motion_active else 0.0
         return frame
+
+    def _measurements(self) -> np.ndarray:
+        """Slots 1–33 (joints, TCP, flange wrench), computed once per control tick: they only change
+        when the simulation steps (or the tool changes), and polls may come faster than ticks."""
+        key = (self.world.time, self.settings.tool)
+        if self._measured_key != key:
+            world, frame, i = self.world, self._measured, StateIndex
+            frame[i.JOINT_POSITION] = world.q
+            frame[i.JOINT_VELOCITY] = world.qd
+            frame[i.JOINT_TORQUE] = world.external_torque()
+            position, rotation = self.arm.tcp_pose()
+            frame[i.CARTESIAN_POSITION] = position * 1000.0
+            frame[i.CARTESIAN_ORIENTATION] = matrix_to_abc(rotation)
+            frame[i.CARTESIAN_FORCE.start:i.CARTESIAN_TORQUE.stop] = world.flange_wrench()
+            self._measured_key = key
+        return self._measured
 
     # -- dispatch -------------------------------------------------------------------------------
 

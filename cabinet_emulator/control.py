@@ -75,7 +75,7 @@ class CartesianImpedanceController:
     """A spring-damper at the TCP, in the TCP frame, around the pose of the reference.
 
     F = K·e + D·ė + F_add + F_overlay(t), clamped to the maximum control force, applied as
-    τ = Jᵀ·F + C(q, q̇)·q̇ + g(q) + τ_null. The damping of each DOF is D_i = 2·ζ_i·√(K_i·Λ_ii) with
+    τ = Jᵀ·F + M(q)·q̈_ref + C(q, q̇)·q̇ + g(q) + τ_null. The damping of each DOF is D_i = 2·ζ_i·√(K_i·Λ_ii) with
     Λ the operational-space inertia at the TCP (a unit-mass damping is unstable on the light wrist
     at 1 ms). The null-space term (I − Jᵀ·Λ·J·M⁻¹)·(K_n·(q_ref − q) − D_n·q̇) holds the elbow at the
     reference without changing the TCP's behaviour.
@@ -142,8 +142,9 @@ class CartesianImpedanceController:
         error_base[:3] = ref_position - position
         error_base[3:] = pin.log3(ref_rotation @ rotation.T)
         rate_base = model.jacobian(reference.q) @ reference.qd - twist if reference.qd.any() else -twist
-        error = error_base @ r6
-        error_rate = rate_base @ r6
+        # TCP-frame components, rotational part reordered into the DOF order A, B, C (about z, y, x).
+        error = (error_base @ r6)[_DOF_ORDER]
+        error_rate = (rate_base @ r6)[_DOF_ORDER]
         if self._ticks_to_update <= 0:
             self._update_dynamics(q, jacobian, r6)
         self._ticks_to_update -= 1
@@ -158,13 +159,16 @@ class CartesianImpedanceController:
             force = np.clip(force, -self.max_force, self.max_force)
         self.last_force, self.last_deviation = force, deviation
         if self._limits_velocity:
-            velocity = np.abs(twist @ r6)
+            velocity = np.abs((twist @ r6)[_DOF_ORDER])
             if (velocity > self.max_velocity).any():
                 self.violation = f"maximum Cartesian velocity exceeded on {_dofs(velocity > self.max_velocity)}"
         if self._limits_deviation and (np.abs(deviation) > self.max_deviation).any():
             self.violation = f"maximum path deviation exceeded on {_dofs(np.abs(deviation) > self.max_deviation)}"
         null_torque = self.null_stiffness * (reference.q - q) - self._null_damping * qd
-        return (r6 @ force) @ jacobian + model.nonlinear_effects(q, qd) + self._projector @ null_torque
+        # The arm's own dynamics along the reference (M·q̈_ref + C·q̇ + g) are fed forward, so the
+        # spring only answers external forces and tracking error.
+        return ((r6 @ force[_DOF_ORDER]) @ jacobian + model.rnea(q, qd, reference.qdd)
+                + self._projector @ null_torque)
 
     def _update_dynamics(self, q, jacobian, r6) -> None:
         """Operational-space inertia, damping and null-space projector. They change with the pose
@@ -174,7 +178,7 @@ class CartesianImpedanceController:
         mass_inv = np.linalg.inv(mass)
         jm = jacobian @ mass_inv
         lam = np.linalg.inv(jm @ jacobian.T + 1e-9 * np.eye(6))     # base frame
-        lam_tcp = np.sum(r6 * (lam @ r6), axis=0)                    # diag(R6ᵀ Λ R6)
+        lam_tcp = np.sum(r6 * (lam @ r6), axis=0)[_DOF_ORDER]        # diag(R6ᵀ Λ R6), DOF order
         self._damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * np.maximum(lam_tcp, 0.0))
         self._null_damping = 2.0 * self.null_damping_ratio * np.sqrt(self.null_stiffness * np.diagonal(mass))
         self._projector = np.eye(7) - jacobian.T @ lam @ jm
@@ -182,6 +186,8 @@ class CartesianImpedanceController:
 
 
 _ZERO6 = np.zeros(6)
+# TCP-frame (x, y, z, ωx, ωy, ωz) ↔ KUKA DOF order (X, Y, Z, A, B, C), A/B/C about z/y/x; its own inverse.
+_DOF_ORDER = np.array([0, 1, 2, 5, 4, 3])
 
 
 def _dofs(mask) -> str:

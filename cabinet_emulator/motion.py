@@ -51,6 +51,10 @@ _NEGLIGIBLE = 1e-9
 # The start pose of a Cartesian motion must be the pose of the start joint position within this.
 _START_POSE_TOLERANCE = 1e-6  # m and rad
 
+# No path the arm can follow is longer (a CIRC round its whole ~0.8 m reach is ~5 m); a longer one
+# is refused before its IK knots are allocated (a target 10⁹ mm away would ask for terabytes).
+_MAX_PATH_LENGTH = 20.0  # m
+
 
 # ---------------------------------------------------------------------------------------- errors
 
@@ -210,6 +214,8 @@ def _calculate(inp: ruckig.InputParameter, dofs: int) -> ruckig.Trajectory:
         result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
     except ruckig.RuckigError as error:  # raised for inputs it refuses, e.g. a zero limit
         raise InvalidMotionParameter(f"trajectory generator refused the input: {error}") from None
+    except ValueError as error:  # a result code the binding cannot name: −101, the motion would last too long
+        raise MotionError(f"trajectory generator failed: {error}") from None
     # The offline calculate() reports Working (not Finished) on success.
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise MotionError(f"trajectory generator failed: {result}")
@@ -563,7 +569,9 @@ class CartesianToJoint:
     def track(self, target: CartesianReference, dt: float) -> JointReference:
         if not dt > 0:
             raise InvalidMotionParameter(f"dt must be > 0, got {dt!r}")
-        q = self.model.ik(target.position, target.rotation, self.reference.q,
+        # Seeded with the first-order prediction q + q̇·dt, IK converges in one iteration per tick.
+        seed = self.reference.q + self.reference.qd * dt
+        q = self.model.ik(target.position, target.rotation, seed,
                           position_tolerance=self.ik_tolerance, rotation_tolerance=self.ik_tolerance)
         if q is None or not self.model.within_limits(q):
             raise UnreachableTarget("no IK solution within the joint limits for the TCP target")
@@ -642,6 +650,8 @@ def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimi
     if np.linalg.norm(p - p0) > _START_POSE_TOLERANCE or \
             np.linalg.norm(_rotation_vector(r.T @ r0)) > _START_POSE_TOLERANCE:
         raise InvalidMotionParameter("the Cartesian motion does not start at the TCP pose of q_start")
+    if not motion.length <= _MAX_PATH_LENGTH:   # NaN too (points so far apart the geometry overflowed)
+        raise UnreachableTarget(f"a path of {motion.length} m is longer than any the arm can follow")
     steps = max(1, math.ceil(motion.length / CHECK_STEP_LENGTH),
                 math.ceil(motion.angle / CHECK_STEP_ANGLE))
     u_knots = np.linspace(0.0, 1.0, steps + 1)

@@ -122,6 +122,9 @@ class World:
             apply_contact_settings(geom)
         for joint, armature in zip(model.joint_names, model.armature):
             spec.joint(joint).armature = float(armature)
+            # A stiff joint-limit constraint: the published range is where the axis stops, not a
+            # soft zone the arm may sink into when something drives it there.
+            spec.joint(joint).solref_limit = list(CONTACT_SOLREF)
         for joint, tau in zip(model.joint_names, model.tau_max):
             actuator = spec.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
             actuator.set_to_motor()
@@ -146,6 +149,7 @@ class World:
         # Bodies carried by the last joint: where a tool and its sensor would sit.
         self._tool_side = {m.body("iiwa_link_7").id, self._flange}
         self._tau_max = model.tau_max.copy()
+        self._v_max = model.v_max.copy()
 
         self._pushes: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
         self._qfrc_push = np.zeros(m.nv)
@@ -200,6 +204,11 @@ class World:
         self._apply_pushes()
         mujoco.mj_step2(m, d)
         self._record_contact_torque()
+        # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
+        # safety supervision stops the arm before this last resort is reached.
+        qvel = d.qvel[self._dof]
+        if (np.abs(qvel) > self._v_max).any():
+            d.qvel[self._dof] = np.clip(qvel, -self._v_max, self._v_max)
 
     def _apply_pushes(self) -> None:
         d = self.mj_data
