@@ -56,15 +56,17 @@ class Cabinet:
 
     ``clock`` is "realtime", "fast" or "manual" (then ``advance(seconds)`` moves time on).
     ``tools`` maps the tool list of the real application: a sequence of (name, 4×4 flange→TCP
-    transform in metres); 400 with index i attaches tools[i].
+    transform in metres); 400 with index i attaches tools[i]. ``sensor_filter`` is the time
+    constant [s] of a first-order low-pass on the external torque estimate (0: raw, every tick).
     """
 
     def __init__(self, robot: str = "iiwa14", scene: str = "table", clock: str = "manual",
                  timestep: float = 1e-3, tools: Sequence = (), home: Optional[Sequence[float]] = None,
-                 scene_options: Optional[dict] = None) -> None:
+                 scene_options: Optional[dict] = None, sensor_filter: float = 0.0) -> None:
         self.lock = threading.RLock()
         self.model = RobotModel(robot)
-        self.world = World(self.model, scene=scene, timestep=timestep, **(scene_options or {}))
+        self.world = World(self.model, scene=scene, timestep=timestep, sensor_filter=sensor_filter,
+                           **(scene_options or {}))
         self.home = np.array(DEFAULT_HOME if home is None else home, dtype=np.float64)
         self.world.reset(self.home)
         self.arm = Arm(self.model, self.world)

@@ -27,9 +27,9 @@ class Emulator:
                  host: str = "127.0.0.1", port: int = 0, double_precision: bool = False,
                  connect: Optional[Tuple[str, int]] = None, allowed_peers: Optional[Iterable[str]] = None,
                  timestep: float = 1e-3, tools: Sequence = (), home: Optional[Sequence[float]] = None,
-                 scene_options: Optional[dict] = None) -> None:
+                 scene_options: Optional[dict] = None, sensor_filter: float = 0.0) -> None:
         self.cabinet = Cabinet(robot=robot, scene=scene, clock=clock, timestep=timestep, tools=tools,
-                               home=home, scene_options=scene_options)
+                               home=home, scene_options=scene_options, sensor_filter=sensor_filter)
         self.double_precision = double_precision
         self.server = CabinetServer(self.cabinet, Codec(double_precision), host=host, port=port,
                                     connect=connect, allowed_peers=allowed_peers)

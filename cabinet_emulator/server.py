@@ -161,13 +161,14 @@ class CabinetServer:
         if self._peer is not sock and not self._claim(sock):
             sock.close()
             return
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sessions += 1
         self.cabinet.new_session()
         log.info("serving %s:%d", *address[:2])
         size = self.codec.command_size
         reason = "peer closed the connection"
         try:
+            # Inside the try: stop() may close the socket before this thread first runs.
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             while self._running.is_set():
                 command = self.codec.decode_command(read_exactly(sock, size))
                 state = self.cabinet.handle(command, abort=lambda: _peer_gone(sock))

@@ -105,7 +105,8 @@ class World:
     `scene_options` go to the scene's builder (see SCENES).
     """
 
-    def __init__(self, model: RobotModel, scene: str = "table", timestep: float = 1e-3, **scene_options):
+    def __init__(self, model: RobotModel, scene: str = "table", timestep: float = 1e-3,
+                 sensor_filter: float = 0.0, **scene_options):
         if scene not in SCENES:
             raise ValueError(f"unknown scene {scene!r}; known: {sorted(SCENES)}")
         self.robot = model
@@ -134,7 +135,9 @@ class World:
         spec.add_exclude(bodyname1="iiwa_link_0", bodyname2="iiwa_link_1")
         for i, j in _SELF_EXCLUDES:
             spec.add_exclude(bodyname1=f"iiwa_link_{i}", bodyname2=f"iiwa_link_{j}")
-        SCENES[scene](spec, **scene_options)
+        # A builder may return a factory of a per-step hook (for contact effects that depend on
+        # the state, such as static vs kinetic friction): factory(world) -> hook().
+        hook_factory = SCENES[scene](spec, **scene_options)
 
         self.spec = spec
         self.mj_model = m = spec.compile()
@@ -157,6 +160,13 @@ class World:
         self._jac = np.zeros((6, m.nv))
         self._wrench_damping = _WRENCH_DAMPING * np.eye(6)
         self._contact_force = np.zeros(6)
+        # First-order low-pass on the external torque estimate, as a torque-sensing arm's estimate
+        # is filtered (0: the raw value of each step).
+        if not (np.isfinite(sensor_filter) and sensor_filter >= 0):
+            raise ValueError(f"sensor_filter must be a time constant ≥ 0 s, got {sensor_filter!r}")
+        self._filter_gain = 1.0 if sensor_filter == 0 else 1.0 - np.exp(-timestep / sensor_filter)
+        self._tau_ext = np.zeros(len(joints))
+        self._hooks = [hook_factory(self)] if callable(hook_factory) else []
         self.reset(np.zeros(len(joints)))
 
     # --------------------------------------------------------------------------- state
@@ -193,12 +203,15 @@ class World:
         self._apply_pushes()
         mujoco.mj_forward(m, d)
         self._record_contact_torque()
+        self._tau_ext = (self._qfrc_contact + self._qfrc_push)[self._dof]   # no filter history
 
     # --------------------------------------------------------------------------- stepping
     def step(self, tau) -> None:
         """Advance one timestep under joint torques `tau` (Nm), clipped to ±tau_max."""
         m, d = self.mj_model, self.mj_data
         d.ctrl[self._act] = np.clip(tau, -self._tau_max, self._tau_max)
+        for hook in self._hooks:
+            hook()
         # Split step so pushes are mapped with this step's kinematics, not the previous one's.
         mujoco.mj_step1(m, d)
         self._apply_pushes()
@@ -224,10 +237,12 @@ class World:
         m, d = self.mj_model, self.mj_data
         if d.ncon == 0:
             self._qfrc_contact[:] = 0.0
-            return
-        force = d.efc_force.copy()
-        force[d.efc_type < _FIRST_CONTACT_TYPE] = 0.0
-        mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
+        else:
+            force = d.efc_force.copy()
+            force[d.efc_type < _FIRST_CONTACT_TYPE] = 0.0
+            mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
+        raw = (self._qfrc_contact + self._qfrc_push)[self._dof]
+        self._tau_ext += self._filter_gain * (raw - self._tau_ext)
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:
@@ -254,12 +269,13 @@ class World:
 
     # --------------------------------------------------------------------------- sensing
     def external_torque(self) -> np.ndarray:
-        """Joint torques (Nm) exerted on the arm by contacts and pushes in the last step.
+        """Joint torques (Nm) exerted on the arm by contacts and pushes in the last step (low-pass
+        filtered when the world has a sensor_filter).
 
         What KUKA's getExternalTorque estimates (measured minus model): joint-limit forces,
         damping and the motor torque are excluded. Positive = pushes the joint positively.
         """
-        return (self._qfrc_contact + self._qfrc_push)[self._dof]
+        return self._tau_ext.copy()
 
     def _flange_jacobian(self) -> np.ndarray:
         mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
