@@ -27,6 +27,9 @@ log = logging.getLogger("cabinet_emulator.arm")
 # the next tick) and faster than commanded stops the arm, as KUKA's safety controller monitors
 # axis speed; the plant's speed saturation is the last resort behind it.
 SAFETY_SPEED = 0.97
+# ... and by more than this share of the rated speed beyond the commanded speed: compliant modes
+# lag and overshoot a full-speed reference by a few percent without anything being wrong.
+SAFETY_EXCESS = 0.15
 
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
@@ -76,7 +79,7 @@ class Arm:
         self.broken = False          # the last standard motion was broken by a monitor
         self.failed = False          # the last motion was aborted by an error (e.g. a controller limit)
         self._safe_speed = SAFETY_SPEED * model.v_max
-        self._speed_reserve = (1.0 - SAFETY_SPEED) * model.v_max
+        self._speed_reserve = SAFETY_EXCESS * model.v_max
         self._safety_braking = False
 
     # -- measurements ---------------------------------------------------------------------------

@@ -367,7 +367,7 @@ class Cabinet:
     def _cartesian_limits(self) -> CartesianLimits:
         s = self.settings
         return CartesianLimits(s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
-                               s.cartesian_jerk / 1000.0)
+                               (s.cartesian_jerk or 10.0 * s.cartesian_acceleration) / 1000.0)
 
     def _servo(self) -> bool:
         servo = self.settings.control_interface == ControlInterface.SERVO

@@ -31,6 +31,13 @@ SLOT_DEFAULTS = dict(
     slot_length=0.40,               # along y (m)
     wall=0.010,                     # wall thickness (m)
     slit=0.008,                     # width of the top slit the stem passes (m)
+    # Contact models beyond rigid Coulomb contact (None/0.002: off). See contact_model_notes.
+    grip_stiffness=None,            # 6 values: kx, ky, kz [N/m], ka, kb, kc [Nm/rad] (flange frame)
+    grip_damping=None,              # 6 values [N·s/m, Nm·s/rad]; None: 10 % of critical
+    grip_mass=0.1,                  # moving mass of part and fingers on the grip spring (kg)
+    static_friction=None,           # μ_s ≥ friction (μ_k); None: no stick-slip
+    stribeck_velocity=1e-3,         # sliding speed over which μ falls from μ_s to μ_k (m/s)
+    part_time_constant=0.002,       # contact time constant of slot and peg (s); 0.002: rigid
 )
 
 
@@ -82,17 +89,65 @@ def _scene_slot(spec: mujoco.MjSpec, **options) -> None:
     for side, sign in (("left", -1), ("right", 1)):
         boxes[f"slot_lip_{side}"] = ((cx + sign * (g["slit"] / 2 + lip), ym, cz + half_z + wall / 2),
                                      (lip, length / 2, wall / 2))
+    solref = [float(g["part_time_constant"]), 1.0]
     for name, (center, half) in boxes.items():
         geom = static_box(spec, name, center, half, rgba=rgba)
         geom.friction = [g["friction"], 0.005, 0.0001]
-    flange = spec.body("flange")
-    peg = flange.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, float(g["peg_offset"])],
-                          size=[float(v) for v in g["peg_half"]], rgba=[0.8, 0.5, 0.2, 1.0], mass=0.0)
+        geom.solref = solref
+    carrier = _grip(spec.body("flange"), g)
+    peg = carrier.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, float(g["peg_offset"])],
+                           size=[float(v) for v in g["peg_half"]], rgba=[0.8, 0.5, 0.2, 1.0], mass=0.0)
     apply_contact_settings(peg)
     peg.friction = [g["friction"], 0.005, 0.0001]
+    peg.solref = solref
     # The stem only carries the peg: narrower than the slit by a millimetre a side, it never
     # touches the lips within the slot's clearance, so it takes no part in contact.
-    stem = flange.add_geom(name="peg_stem", type=mujoco.mjtGeom.mjGEOM_BOX,
-                           pos=[0.0, 0.0, float(g["stem_length"]) / 2], mass=0.0,
-                           size=[g["slit"] / 2 - 0.001, float(g["peg_half"][1]), float(g["stem_length"]) / 2])
+    stem = carrier.add_geom(name="peg_stem", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            pos=[0.0, 0.0, float(g["stem_length"]) / 2], mass=0.0,
+                            size=[g["slit"] / 2 - 0.001, float(g["peg_half"][1]), float(g["stem_length"]) / 2])
     stem.contype = stem.conaffinity = 0
+    if g["static_friction"] is not None:
+        return functools.partial(_stick_slip, friction=float(g["friction"]),
+                                 static_friction=float(g["static_friction"]),
+                                 stribeck_velocity=float(g["stribeck_velocity"]))
+    return None
+
+
+def _grip(flange, g):
+    """The body that carries the peg: the flange itself (a rigid grip) or a body hung from it on a
+    6-DOF spring-damper at the flange origin (a compliant grip: gripper fingers and the part's stem)."""
+    if g["grip_stiffness"] is None:
+        return flange
+    stiffness = np.asarray(g["grip_stiffness"], dtype=np.float64).reshape(6)
+    mass = float(g["grip_mass"])
+    holder = flange.add_body(name="peg_holder", pos=[0.0, 0.0, 0.0], mass=mass,
+                             ipos=[0.0, 0.0, float(g["peg_offset"])],
+                             inertia=[mass * 1e-3] * 3, gravcomp=1.0)   # a payload the controller knows
+    # Inertia each grip DOF moves: the mass for the slides, about the grip point for the hinges.
+    lever = float(g["peg_offset"])
+    inertia = np.array([mass] * 3 + [mass * lever ** 2 + mass * 1e-3] * 2 + [mass * 1e-3])
+    damping = g["grip_damping"]
+    damping = (0.2 * np.sqrt(stiffness * inertia) if damping is None     # 10 % of critical
+               else np.asarray(damping, dtype=np.float64).reshape(6))
+    slide, hinge = mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE
+    for i, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+        holder.add_joint(name=f"grip_{name}", type=slide if i < 3 else hinge, axis=np.eye(3)[i % 3].tolist(),
+                         stiffness=float(stiffness[i]), damping=float(damping[i]), springref=0.0)
+    return holder
+
+
+def _stick_slip(world, friction: float, static_friction: float, stribeck_velocity: float):
+    """Per-step friction of the peg: μ(v) = μ_k + (μ_s − μ_k)·exp(−(v/v_s)²), v its sliding speed.
+
+    MuJoCo's Coulomb contact has one coefficient; the slot's walls carry μ_k and the peg the
+    speed-dependent value, which the contact takes (a pair uses the larger coefficient)."""
+    m, d = world.mj_model, world.mj_data
+    peg = m.geom("peg").id
+    velocity = np.zeros(6)
+
+    def hook() -> None:
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_GEOM, peg, velocity, 0)
+        speed = float(np.linalg.norm(velocity[3:]))
+        m.geom_friction[peg, 0] = friction + (static_friction - friction) * np.exp(-(speed / stribeck_velocity) ** 2)
+
+    return hook

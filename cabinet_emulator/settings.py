@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -77,7 +78,9 @@ class Settings:
     joint_jerk_rel: float = 1.0
     cartesian_velocity: float = 1000.0       # mm/s
     cartesian_acceleration: float = 1000.0   # mm/s²
-    cartesian_jerk: float = 1000.0           # mm/s³
+    # The original stores 1000 mm/s³ and never applies it, so KUKA's own (far higher) jerk limit
+    # governs unchanged scripts; None stands for that: 10 × the acceleration per second.
+    cartesian_jerk: Optional[float] = None   # mm/s³
     tool: int = -1                           # index into the configured tools; −1 = none
     last_error: Error = Error.NO_ERROR
     cartesian_impedance: ImpedanceSettings = field(default_factory=ImpedanceSettings)

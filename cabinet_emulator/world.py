@@ -97,6 +97,14 @@ def _scene_wall(spec: mujoco.MjSpec, *, wall_center=(0.8, 0.0, 0.4), wall_half_s
     static_box(spec, "wall", wall_center, wall_half_size, rgba=(0.5, 0.55, 0.6, 1.0))
 
 
+def _carried_by(m, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = m.body_parentid[body]
+    return False
+
+
 # ------------------------------------------------------------------------------------- world
 class World:
     """MuJoCo plant of one arm on a scene. Not thread-safe: one thread owns it.
@@ -150,7 +158,8 @@ class World:
         self._act = np.array([m.actuator(name).id for name in model.joint_names])
         self._flange = m.body("flange").id
         # Bodies carried by the last joint: where a tool and its sensor would sit.
-        self._tool_side = {m.body("iiwa_link_7").id, self._flange}
+        link_7 = m.body("iiwa_link_7").id
+        self._tool_side = {b for b in range(m.nbody) if _carried_by(m, b, link_7)}
         self._tau_max = model.tau_max.copy()
         self._v_max = model.v_max.copy()
 
