@@ -14,6 +14,7 @@ The peg is massless, as a payload whose load data the controller knows.
 from __future__ import annotations
 
 import functools
+import math
 
 import mujoco
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from .model import HOME, RobotModel
 from .world import apply_contact_settings, register_scene, static_box, _scene_table
 
-__all__ = ["SLOT_DEFAULTS", "peg_tool", "slot_geometry"]
+__all__ = ["SLOT_DEFAULTS", "CONTACT_MODELS", "peg_tool", "slot_geometry"]
 
 SLOT_DEFAULTS = dict(
     gap=0.25e-3,                    # total clearance per axis (m): 0.125 mm each side when centred
@@ -32,13 +33,36 @@ SLOT_DEFAULTS = dict(
     wall=0.010,                     # wall thickness (m)
     slit=0.008,                     # width of the top slit the stem passes (m)
     # Contact models beyond rigid Coulomb contact (None/0.002: off). See contact_model_notes.
-    grip_stiffness=None,            # 6 values: kx, ky, kz [N/m], ka, kb, kc [Nm/rad] (flange frame)
+    grip_stiffness=None,            # 6 values: kx, ky, kz [N/m], krx, kry, krz [Nm/rad] (flange frame; inf = rigid)
     grip_damping=None,              # 6 values [N·s/m, Nm·s/rad]; None: 10 % of critical
     grip_mass=0.1,                  # moving mass of part and fingers on the grip spring (kg)
     static_friction=None,           # μ_s ≥ friction (μ_k); None: no stick-slip
     stribeck_velocity=1e-3,         # sliding speed over which μ falls from μ_s to μ_k (m/s)
     part_time_constant=0.002,       # contact time constant of slot and peg (s); 0.002: rigid
 )
+
+
+# A 3D-printed (PLA, E ≈ 3.5 GPa, G ≈ 1.3 GPa) part on a 50 mm stem 6 mm thick (x) and 100 mm long
+# (y), clamped at the flange: as a cantilever its tip yields along x with 3EI/L³ ≈ 1.5e5 N/m,
+# tilts about y with EI/L ≈ 126 Nm/rad and twists about z with GJ/L ≈ 187 Nm/rad; the other axes
+# are 100× stiffer and taken as rigid. 30 N of side load then moves the peg 0.2 mm, the scale of
+# the slot's 0.125 mm clearance a side: this is what can let a compliant part align itself.
+STEM_GRIP = (1.5e5, math.inf, math.inf, math.inf, 126.0, 187.0)
+
+#: Named contact models of the slot, each a set of scene options with its physical reason:
+#:   rigid     rigid peg, rigid slot, one Coulomb coefficient μ = 0.6 (dry PLA on PLA/aluminium)
+#:   grip      the peg on the compliant stem above (moving mass 60 g: peg and stem)
+#:   friction  static μ_s = 0.6 above kinetic μ_k = 0.4 (dry PLA), blended over 1 mm/s (Stribeck)
+#:   part      a softer contact: time constant 10 ms, 1.1 MN/m measured (30 N press → 28 µm), the
+#:             surface compliance of FDM-printed walls; the rigid setting is 27 MN/m (1.1 µm)
+CONTACT_MODELS = {
+    "rigid": {},
+    "grip": {"grip_stiffness": STEM_GRIP, "grip_mass": 0.06},
+    "friction": {"friction": 0.4, "static_friction": 0.6},
+    "part": {"part_time_constant": 0.01},
+}
+CONTACT_MODELS["grip+friction"] = {**CONTACT_MODELS["grip"], **CONTACT_MODELS["friction"]}
+CONTACT_MODELS["all"] = {**CONTACT_MODELS["grip+friction"], **CONTACT_MODELS["part"]}
 
 
 @functools.lru_cache(maxsize=None)
@@ -94,7 +118,7 @@ def _scene_slot(spec: mujoco.MjSpec, **options) -> None:
         geom = static_box(spec, name, center, half, rgba=rgba)
         geom.friction = [g["friction"], 0.005, 0.0001]
         geom.solref = solref
-    carrier = _grip(spec.body("flange"), g)
+    carrier = _grip(spec, g)
     peg = carrier.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, float(g["peg_offset"])],
                            size=[float(v) for v in g["peg_half"]], rgba=[0.8, 0.5, 0.2, 1.0], mass=0.0)
     apply_contact_settings(peg)
@@ -113,9 +137,10 @@ def _scene_slot(spec: mujoco.MjSpec, **options) -> None:
     return None
 
 
-def _grip(flange, g):
+def _grip(spec, g):
     """The body that carries the peg: the flange itself (a rigid grip) or a body hung from it on a
     6-DOF spring-damper at the flange origin (a compliant grip: gripper fingers and the part's stem)."""
+    flange = spec.body("flange")
     if g["grip_stiffness"] is None:
         return flange
     stiffness = np.asarray(g["grip_stiffness"], dtype=np.float64).reshape(6)
@@ -125,14 +150,24 @@ def _grip(flange, g):
                              inertia=[mass * 1e-3] * 3, gravcomp=1.0)   # a payload the controller knows
     # Inertia each grip DOF moves: the mass for the slides, about the grip point for the hinges.
     lever = float(g["peg_offset"])
-    inertia = np.array([mass] * 3 + [mass * lever ** 2 + mass * 1e-3] * 2 + [mass * 1e-3])
+    inertia = np.array([mass] * 3 + [mass * (lever ** 2 + 1e-3)] * 2 + [mass * 1e-3])
+    # A joint spring is integrated explicitly, stable only while ω·dt is well below 2. Where the
+    # part alone is too light for that, a numerical mass (armature) brings ω·dt down to 0.5: the
+    # grip's resonance moves down (still far above the 15 Hz overlays), while its static
+    # compliance, which is what lets the peg align in the slot, is unchanged.
+    rigid = ~np.isfinite(stiffness)
+    spring = np.where(rigid, 0.0, stiffness)
+    armature = np.maximum(0.0, 4.0 * spring * float(spec.option.timestep) ** 2 - inertia)
     damping = g["grip_damping"]
-    damping = (0.2 * np.sqrt(stiffness * inertia) if damping is None     # 10 % of critical
+    damping = (0.2 * np.sqrt(spring * (inertia + armature)) if damping is None     # 10 % of critical
                else np.asarray(damping, dtype=np.float64).reshape(6))
     slide, hinge = mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE
     for i, name in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+        if rigid[i]:
+            continue      # an infinitely stiff axis is rigid: no joint (and no stiff spring to integrate)
         holder.add_joint(name=f"grip_{name}", type=slide if i < 3 else hinge, axis=np.eye(3)[i % 3].tolist(),
-                         stiffness=float(stiffness[i]), damping=float(damping[i]), springref=0.0)
+                         stiffness=float(spring[i]), damping=float(damping[i]), springref=0.0,
+                         armature=float(armature[i]))
     return holder
 
 
