@@ -143,6 +143,7 @@ class Cabinet:
         if rounded in STOPPING:
             self.arm.stop()
             self.arm.broken = False
+            self._end_overlay()
         try:
             wait = handler(command[1:])
             if rounded in LIVE_PARAMETERS and self.arm.servo_active and \
@@ -178,6 +179,12 @@ class Cabinet:
     def _motion_failed(self, message: str) -> None:
         self.settings.last_error = Error.ASYNCHRONOUS_MOTION_ERROR
         self.last_refusal = message
+        self._end_overlay()
+
+    def _end_overlay(self) -> None:
+        """A stopped or aborted motion takes its overlay with it (stay-active or not): stop means stop."""
+        if getattr(self.arm.controller, "pattern", None) is not None:
+            self.arm.controller.pattern_start = None
 
     def state_frame(self, status: bool) -> np.ndarray:
         arm = self.arm

@@ -17,12 +17,16 @@ from __future__ import annotations
 
 from typing import Callable
 
+import logging
+
 import mujoco
 import numpy as np
 
 from cabinet_emulator.model import RobotModel
 
 __all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
+
+_log = logging.getLogger("cabinet_emulator.world")
 
 # Contact settings from contact-physics-findings.md: the stiffest time constant that is stable at
 # a 1 ms step (0.002 s, critically damped) keeps penetration to ~10 um, and margin 0 because
@@ -103,6 +107,15 @@ def _carried_by(m, body: int, ancestor: int) -> bool:
             return True
         body = m.body_parentid[body]
     return False
+
+
+def _log_mujoco_warning(text: str) -> None:
+    _log.warning("MuJoCo: %s", text.strip())
+
+
+# MuJoCo appends its warnings to MUJOCO_LOG.TXT in the working directory by default; route them to
+# logging instead, so that nothing a peer makes the simulation do writes a file.
+mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 
 # ------------------------------------------------------------------------------------- world

@@ -212,7 +212,8 @@ class Codec:
             raise FrameSizeError(
                 f"a {precision} {kind} frame is {expected} bytes, got {len(frame)}"
                 " (are both sides set to the same precision?)")
-        return np.frombuffer(frame, dtype=self._dtype).astype(np.float64)
+        with np.errstate(invalid="ignore"):   # signalling NaNs from a peer are still just NaN
+            return np.frombuffer(frame, dtype=self._dtype).astype(np.float64)
 
     def encode_command(self, values: Iterable[float]) -> bytes:
         return self._encode(values, COMMAND_LENGTH, "command")
