@@ -57,7 +57,8 @@ class LibIiwa:
         ``LibIiwa.connect(host, port)`` and ``LibIiwa.listen(ip, port)`` say the same thing.
 
     ``timeout`` bounds every exchange (None waits for ever, as a synchronous motion may need);
-    a timeout raises LinkTimeout and closes the link.
+    a timeout raises LinkTimeout and closes the link. ``strict`` (also a plain attribute, so it can
+    be changed on a live connection) picks between CommandRejected and the original's False.
     """
 
     def __init__(self, ip: Optional[str] = None, port: int = DEFAULT_PORT, double_precision: bool = False,
@@ -229,19 +230,20 @@ class LibIiwa:
 
     def set_desired_joint_velocity_rel(self, value: float) -> bool:
         """Joint velocity as a fraction (0, 1] of each axis' maximum."""
-        return self._relative(Command.SET_DESIRED_JOINT_VELOCITY_REL, value, "value")
+        return self._relative(Command.SET_DESIRED_JOINT_VELOCITY_REL, value, "joint velocity value")
 
     def set_desired_joint_acceleration_rel(self, value: float) -> bool:
         """Joint acceleration as a fraction (0, 1] of each axis' maximum."""
-        return self._relative(Command.SET_DESIRED_JOINT_ACCELERATION_REL, value, "value")
+        return self._relative(Command.SET_DESIRED_JOINT_ACCELERATION_REL, value, "joint acceleration value")
 
     def set_desired_joint_jerk_rel(self, value: float) -> bool:
         """Joint jerk as a fraction (0, 1] of each axis' maximum."""
-        return self._relative(Command.SET_DESIRED_JOINT_JERK_REL, value, "value")
+        return self._relative(Command.SET_DESIRED_JOINT_JERK_REL, value, "joint jerk value")
 
     def _cartesian_limit(self, code: Command, value, unit: str) -> bool:
-        v = check.scalar(value, "value")
-        check.in_range(v, "value", 0.0, low_open=True, unit=unit)
+        name = f"Cartesian {code.name.rsplit('_', 1)[-1].lower()} value"
+        v = check.scalar(value, name)
+        check.in_range(v, name, 0.0, low_open=True, unit=unit)
         return self._send(code, v * 1000.0)
 
     def set_desired_cartesian_velocity(self, value: float) -> bool:

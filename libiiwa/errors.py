@@ -78,7 +78,8 @@ class CommandRejected(IiwaError):
         self.is_new = bool(is_new)
         name = getattr(self.command, "name", str(self.command))
         code = getattr(self.error, "name", str(self.error))
-        freshness = "set by this command" if self.is_new else "unchanged, may be from an earlier command"
+        freshness = ("set by this command" if self.is_new else
+                     "unchanged: this command repeated it, or refused without a code and it is older")
         message = f"cabinet refused {name} ({int(command)}): last error {code} ({int(error)}), {freshness}"
         if detail:
             message += f"; {detail}"

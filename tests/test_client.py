@@ -424,7 +424,7 @@ def test_status_0_with_an_unchanged_error_code_is_not_new(wire):
     assert first.value.is_new is True
     assert second.value.is_new is False and second.value.error is Error.VALUE_ERROR
     assert second.value.command is Command.JOINT_POSITION
-    assert "earlier" in str(second.value)
+    assert "unchanged" in str(second.value) and "older" in str(second.value)
 
 
 def test_status_0_without_any_error_code_is_not_new(wire):
