@@ -1,0 +1,87 @@
+"""Command line: run (or resume) the sweep, then write the figures and the summary.
+
+    python -m examples.overlay_study --quick                      # a handful of runs, ~1 min
+    python -m examples.overlay_study --workers 8                  # all 1355 runs on local processes
+    python -m examples.overlay_study --scheduler tcp://host:8786  # on a Dask cluster
+    python -m examples.overlay_study --report-only                # figures and table from the results
+
+Results go to OUT/CONTACT[+filterNms]/{full,quick}/: runs.jsonl (one record per run, appended as runs
+finish), setup.json (what the runs were made with), the three PNG figures and summary.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+from .contact import CONTACT_MODELS, UnsupportedContactModel
+from .parameters import SEEDS, full_sweep, quick_sweep
+from .report import write_report
+from .run import Setup
+from .sweep import RUNS_FILE, SetupMismatch, load_records, sweep
+
+QUICK_MAX_TIME = 10.0   # s: the quick subset's bound, so that it stays a one-minute check
+
+
+def _parser() -> argparse.ArgumentParser:
+    models = "; ".join(f"{m.name}: {m.description}" for m in CONTACT_MODELS.values())
+    p = argparse.ArgumentParser(prog="python -m examples.overlay_study",
+                                description="The force-overlay study (thesis ch. 5.3) on the emulated iiwa.")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="local worker processes (default: the CPU count)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on this Dask scheduler instead of local processes")
+    p.add_argument("--out", type=Path, default=Path("results/overlay_study"), help="output root directory")
+    p.add_argument("--quick", action="store_true",
+                   help=f"a handful of parameterisations and the baseline, 1 seed, {QUICK_MAX_TIME:g} s bound")
+    p.add_argument("--contact", default="rigid", choices=list(CONTACT_MODELS), metavar="MODEL",
+                   help=f"contact model ({models})")
+    p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
+                   help="time constant of a first-order filter on the robot's force estimate (default 0: raw)")
+    p.add_argument("--seeds", type=int, help=f"seeds per parameterisation (default {SEEDS}; quick: 1)")
+    p.add_argument("--max-time", type=float, help="simulated seconds before a run counts as jammed "
+                                                  f"(default {Setup.max_time:g}; quick: {QUICK_MAX_TIME:g})")
+    p.add_argument("--report-only", action="store_true", help="only write the figures and summary from the results")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    seeds = args.seeds if args.seeds is not None else (1 if args.quick else SEEDS)
+    max_time = args.max_time if args.max_time is not None else (QUICK_MAX_TIME if args.quick else Setup.max_time)
+    if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0:
+        print("--seeds must be ≥ 1, --max-time > 0 and --sensor-filter ≥ 0", file=sys.stderr)
+        return 2
+    setup = Setup(contact=args.contact, sensor_filter=args.sensor_filter, max_time=max_time)
+    variant = args.contact + (f"+filter{args.sensor_filter * 1e3:g}ms" if args.sensor_filter else "")
+    out_dir = args.out / variant / ("quick" if args.quick else "full")
+    try:
+        setup_id = setup.id            # resolves the contact model: refuses one the emulator lacks
+        if not args.report_only:
+            specs = quick_sweep(seeds) if args.quick else full_sweep(seeds)
+            result = sweep(specs, setup, out_dir, workers=args.workers, scheduler=args.scheduler,
+                           progress=not args.no_progress)
+            print(f"{result['ran']} runs done, {result['skipped']} already in {out_dir / RUNS_FILE}"
+                  + (f", {len(result['errors'])} raised (rerun to retry)" if result["errors"] else ""))
+    except (UnsupportedContactModel, SetupMismatch) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    records = [r for r in load_records(out_dir / RUNS_FILE) if r["setup"] == setup_id]
+    if not records:
+        print(f"no results in {out_dir / RUNS_FILE}", file=sys.stderr)
+        return 1
+    text = write_report(records, out_dir, args.contact, setup_id, setup.force_threshold, setup.max_time,
+                        setup.sensor_filter)
+    print(text)
+    print(f"figures and summary.md in {out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
