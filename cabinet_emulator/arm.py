@@ -31,6 +31,11 @@ SAFETY_SPEED = 0.97
 # lag and overshoot a full-speed reference by a few percent without anything being wrong.
 SAFETY_EXCESS = 0.15
 
+# A controller that follows the TCP reference directly (Cartesian impedance) needs the servo's joint
+# solution only for the elbow's posture: solving IK every this many ticks instead of every tick
+# halves the cost of a Cartesian servo tick.
+POSTURE_IK_TICKS = 10
+
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
 _AT_REST = 1e-6  # rad/s
@@ -69,6 +74,7 @@ class Arm:
         self._joint_servo: Optional[JointServo] = None
         self._cartesian_servo: Optional[CartesianServo] = None
         self._tracker: Optional[CartesianToJoint] = None
+        self._ticks_since_ik = 0
         #: Called every tick during a breakable motion; returning True breaks it (stop conditions).
         self.monitors: List[Callable[["Arm"], bool]] = []
         #: Called with a message when a running motion fails (the cabinet reports it as an async error).
@@ -197,12 +203,19 @@ class Arm:
             servo = CartesianServo(p, r, cartesian, minimum_duration=0.001)
             servo.set_target(position, rotation)
             self._cartesian_servo, self._tracker = servo, CartesianToJoint(self.model, self.reference)
+            self._ticks_since_ik = 0
             self.failed = False
             self._started()
             return
         self._cartesian_servo.set_target(position, rotation)
 
     def _drop_servos(self) -> None:
+        if self._cartesian_servo is not None and self._ticks_since_ik > 0:
+            # The posture was solved a few ticks ago: whatever follows starts from an exact one.
+            try:
+                self.reference = self._tracker.track(self._cartesian_servo.reference, self._ticks_since_ik * self.dt)
+            except MotionError:
+                pass
         self._joint_servo = self._cartesian_servo = self._tracker = None
 
     # -- the control cycle ----------------------------------------------------------------------
@@ -232,7 +245,11 @@ class Arm:
                 self._safety_braking = False
             return
         world = self.world
-        speed = np.maximum(np.abs(world.qd), np.abs(world.qd + world.qdd * self.dt))
+        qd, qdd = world.qd, world.qdd
+        speed = np.abs(qd) + np.abs(qdd) * self.dt      # this tick's and (a bound on) the next's
+        if not (speed > self._safe_speed).any():
+            return
+        speed = np.maximum(np.abs(qd), np.abs(qd + qdd * self.dt))
         runaway = (speed > self._safe_speed) & (speed > np.abs(self.reference.qd) + self._speed_reserve)
         if runaway.any():
             joint = int(np.flatnonzero(runaway)[0])
@@ -269,12 +286,22 @@ class Arm:
         if self._joint_servo is not None:
             return self._joint_servo.step(dt)
         if self._cartesian_servo is not None:
+            target = self._cartesian_servo.step(dt)
+            self._ticks_since_ik += 1
+            if getattr(self.controller, "follows_cartesian", False) and self._ticks_since_ik < POSTURE_IK_TICKS:
+                posture = self._tracker.reference
+                return JointReference(posture.q, posture.qd, _ZEROS, target)
             try:
-                return self._tracker.track(self._cartesian_servo.step(dt), dt)
+                joint = self._tracker.track(target, self._ticks_since_ik * dt)
             except MotionError as error:
                 self._fail(f"Cartesian servo target unreachable: {error}")
                 return self.reference
-        return JointReference(self.reference.q, _ZEROS, _ZEROS) if self.reference.qd.any() else self.reference
+            self._ticks_since_ik = 0
+            return JointReference(joint.q, joint.qd, joint.qdd, target)
+        reference = self.reference
+        if reference.qd.any() or reference.cartesian is not None:
+            return JointReference(reference.q, _ZEROS, _ZEROS)
+        return reference
 
     def _fail(self, message: str) -> None:
         log.warning("%s", message)

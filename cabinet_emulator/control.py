@@ -68,7 +68,7 @@ class JointImpedanceController:
 
 
 # How often the Cartesian controller refreshes its pose-dependent dynamics (Λ, damping, projector).
-MODEL_UPDATE_TICKS = 4
+MODEL_UPDATE_TICKS = 10
 
 
 class CartesianImpedanceController:
@@ -85,6 +85,8 @@ class CartesianImpedanceController:
     with a stop condition, maximum Cartesian velocity, maximum path deviation) are reported in
     ``violation`` for the arm to act on.
     """
+
+    follows_cartesian = True   # takes a reference's TCP pose directly when it carries one
 
     def __init__(self, model, parameters, pattern=None) -> None:
         self.model = model
@@ -105,6 +107,7 @@ class CartesianImpedanceController:
         self._limits_force = bool(np.any(self.max_force < NO_LIMIT))
         self._limits_velocity = bool(np.any(self.max_velocity < NO_LIMIT * 1e-3))
         self._limits_deviation = bool(np.any(self.max_deviation < NO_LIMIT * 1e-3))
+        self._limits_position = bool(np.any(self.position_limit < NO_LIMIT * 1e-3))
         self.pattern = pattern          # a ForcePattern, or None
         self.pattern_start = None       # time the pattern (re)started; None: not running
         self.time = 0.0                 # set by the arm each tick
@@ -122,6 +125,8 @@ class CartesianImpedanceController:
         if self.pattern is None or self.pattern_start is None:
             return _ZERO6
         force = self.pattern.force(self.time - self.pattern_start)
+        if not self._limits_position:
+            return force
         # The position limit bounds the deflection the overlay may cause: past it, the overlay
         # stops pushing outward on that DOF (it may still pull back).
         outward = (np.abs(deviation) >= self.position_limit) & (np.sign(force) == np.sign(deviation))
@@ -133,7 +138,11 @@ class CartesianImpedanceController:
         model = self.model
         position, rotation = model.tcp_pose(q)
         jacobian = model.jacobian(q)
-        ref_position, ref_rotation = model.tcp_pose(reference.q)
+        cartesian = reference.cartesian
+        if cartesian is None:
+            ref_position, ref_rotation = model.tcp_pose(reference.q)
+        else:
+            ref_position, ref_rotation = cartesian.position, cartesian.rotation
         twist = jacobian @ qd
         r6 = self._r6
         r6[:3, :3] = r6[3:, 3:] = rotation
@@ -141,7 +150,12 @@ class CartesianImpedanceController:
         error_base = self._error
         error_base[:3] = ref_position - position
         error_base[3:] = pin.log3(ref_rotation @ rotation.T)
-        rate_base = model.jacobian(reference.q) @ reference.qd - twist if reference.qd.any() else -twist
+        if cartesian is not None:
+            rate_base = np.concatenate([cartesian.linear_velocity, cartesian.angular_velocity]) - twist
+        elif reference.qd.any():
+            rate_base = model.jacobian(reference.q) @ reference.qd - twist
+        else:
+            rate_base = -twist
         # TCP-frame components, rotational part reordered into the DOF order A, B, C (about z, y, x).
         error = (error_base @ r6)[_DOF_ORDER]
         error_rate = (rate_base @ r6)[_DOF_ORDER]

@@ -78,10 +78,14 @@ class DegeneratePath(MotionError, ValueError):
 
 @dataclass(frozen=True, slots=True)
 class JointReference:
-    """Joint position (rad), velocity (rad/s) and acceleration (rad/s²), arrays of shape (7,)."""
+    """Joint position (rad), velocity (rad/s) and acceleration (rad/s²), arrays of shape (7,).
+
+    ``cartesian`` optionally carries the TCP reference it was derived from, for controllers that
+    follow the TCP directly (then q may lag it by a few ticks and only sets the elbow's posture)."""
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
+    cartesian: CartesianReference | None = None
 
     @classmethod
     def at_rest(cls, q) -> JointReference:

@@ -33,6 +33,7 @@ class ForcePattern:
         self.total_time = float(s.total_time)
         self.rise_time, self.hold_time, self.fall_time = float(s.rise_time), float(s.hold_time), float(s.fall_time)
         self.oscillates = bool(np.any(self.amplitude > 0))
+        self._active = [int(i) for i in np.flatnonzero(self.amplitude > 0)]
         self.silent = not self.oscillates and not np.any(self.bias != 0)
 
     def envelope(self, t: float) -> float:
@@ -56,5 +57,7 @@ class ForcePattern:
             return np.zeros(6)
         force = self.bias.copy()
         if self.oscillates:
-            force += self.envelope(t) * self.amplitude * np.sin(self.omega * t + self.phase)
-        return np.clip(force, -self.force_limit, self.force_limit)
+            e = self.envelope(t)
+            for i in self._active:     # a pattern drives one or two DOFs: scalar math is cheaper
+                force[i] += e * self.amplitude[i] * math.sin(self.omega[i] * t + self.phase[i])
+        return np.minimum(np.maximum(force, -self.force_limit), self.force_limit)

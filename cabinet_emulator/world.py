@@ -231,7 +231,7 @@ class World:
     def step(self, tau) -> None:
         """Advance one timestep under joint torques `tau` (Nm), clipped to ±tau_max."""
         m, d = self.mj_model, self.mj_data
-        d.ctrl[self._act] = np.clip(tau, -self._tau_max, self._tau_max)
+        d.ctrl[self._act] = np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
         for hook in self._hooks:
             hook()
         # Split step so pushes are mapped with this step's kinematics, not the previous one's.
