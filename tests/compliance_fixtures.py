@@ -16,8 +16,6 @@ time appears only as the bound of one exchange (``WAIT``), so that a bug fails i
 from __future__ import annotations
 
 import math
-import socket
-import time
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
 
@@ -26,8 +24,7 @@ import pinocchio as pin
 import pytest
 
 from cabinet_emulator.emulator import Emulator
-from libiiwa.link import read_exactly
-from libiiwa.protocol import COMMAND_LENGTH, Codec
+from emulator_fixtures import RawPeer
 from libiiwa.state import RobotState
 from libiiwa.transforms import abc_to_matrix
 
@@ -50,29 +47,6 @@ def report(name: str, value) -> None:
 
 # ------------------------------------------------------------------------------------ the rig
 
-class _Wire:
-    """A bare TCP peer: any 8 values out, the decoded state back (no client-side validation)."""
-
-    def __init__(self, address, double_precision: bool) -> None:
-        self.codec = Codec(double_precision)
-        self.sock = socket.create_connection(address, timeout=WAIT)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-    def send(self, code, *args) -> RobotState:
-        values = [float(code)] + [float(a) for a in args]
-        values += [0.0] * (COMMAND_LENGTH - len(values))
-        self.sock.sendall(self.codec.encode_command(values))
-        reply = read_exactly(self.sock, self.codec.state_size, time.monotonic() + WAIT)
-        return RobotState.from_frame(self.codec.decode_state(reply))
-
-    def close(self) -> None:
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self.sock.close()
-
-
 @dataclass
 class Sim:
     """One emulator with one connected client. ``iiwa`` is strict (a refusal raises), unless the
@@ -80,7 +54,7 @@ class Sim:
 
     emulator: Emulator
     _iiwa: Optional[object] = None
-    _wire: Optional[_Wire] = None
+    _wire: Optional[RawPeer] = None
 
     @property
     def iiwa(self):
@@ -92,7 +66,7 @@ class Sim:
     def raw(self, code, *args) -> RobotState:
         if self._wire is None:
             assert self._iiwa is None, "one peer per session"
-            self._wire = _Wire(self.emulator.address, self.emulator.double_precision)
+            self._wire = RawPeer(self.emulator.address, self.emulator.double_precision)
         return self._wire.send(code, *args)
 
     # shortcuts

@@ -41,6 +41,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cabinet_emulator.emulator import Emulator
+from emulator_fixtures import wait_until
 from cabinet_emulator.model import HOME
 from libiiwa import LibIiwa
 from libiiwa.link import read_exactly
@@ -387,14 +388,6 @@ class FuzzPeer:
         except OSError:
             pass
         self.sock.close()
-
-
-def wait_until(predicate, what: str, limit: float = 20.0) -> None:
-    deadline = time.monotonic() + limit
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.001)
 
 
 def assert_still_serves(emulator: Emulator) -> None:

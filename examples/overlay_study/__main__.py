@@ -22,7 +22,7 @@ from .contact import CONTACT_MODELS, UnsupportedContactModel
 from .parameters import SEEDS, full_sweep, quick_sweep
 from .report import write_report
 from .run import Setup
-from .sweep import RUNS_FILE, SetupMismatch, load_records, sweep
+from .sweep import RUNS_FILE, SetupMismatch, SweepBusy, load_records, sweep
 
 QUICK_MAX_TIME = 10.0   # s: the quick subset's bound, so that it stays a one-minute check
 
@@ -69,7 +69,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                            progress=not args.no_progress)
             print(f"{result['ran']} runs done, {result['skipped']} already in {out_dir / RUNS_FILE}"
                   + (f", {len(result['errors'])} raised (rerun to retry)" if result["errors"] else ""))
-    except (UnsupportedContactModel, SetupMismatch) as error:
+    except (UnsupportedContactModel, SetupMismatch, SweepBusy) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     records = [r for r in load_records(out_dir / RUNS_FILE) if r["setup"] == setup_id]

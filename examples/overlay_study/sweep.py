@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import fcntl
 import json
 import logging
 import multiprocessing
@@ -33,6 +34,10 @@ log = logging.getLogger("overlay_study")
 RUNS_FILE = "runs.jsonl"
 
 
+class SweepBusy(RuntimeError):
+    """Another sweep holds the results folder."""
+
+
 class SetupMismatch(RuntimeError):
     """The results file holds runs of a different setup."""
 
@@ -48,7 +53,14 @@ def load_records(path: Path) -> List[dict]:
         data = data[:data.rfind(b"\n") + 1]
         with open(path, "r+b") as f:
             f.truncate(len(data))
-    return [json.loads(line) for line in data.decode().splitlines() if line.strip()]
+    records, seen = [], set()
+    for line in data.decode().splitlines():
+        if line.strip():
+            record = json.loads(line)
+            if record["key"] not in seen:   # runs are deterministic: a repeated key is the same run
+                seen.add(record["key"])
+                records.append(record)
+    return records
 
 
 @contextlib.contextmanager
@@ -87,6 +99,22 @@ def sweep(specs: Iterable[RunSpec], setup: Setup, out_dir: Path, workers: int = 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / RUNS_FILE
+    with _exclusive(out_dir):
+        return _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record)
+
+
+@contextlib.contextmanager
+def _exclusive(out_dir: Path):
+    """One sweep per results folder at a time: a second one would run the same runs again."""
+    with open(out_dir / ".lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SweepBusy(f"another sweep is writing {out_dir}; wait for it or use another --out") from None
+        yield
+
+
+def _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record) -> dict:
     records = load_records(path)
     foreign = {r["setup"] for r in records} - {setup.id}
     if foreign:
