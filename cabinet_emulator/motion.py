@@ -215,7 +215,16 @@ def _rotation(value, name: str) -> np.ndarray:
 def _calculate(inp: ruckig.InputParameter, dofs: int) -> ruckig.Trajectory:
     trajectory = ruckig.Trajectory(dofs)
     try:
-        result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
+        try:
+            result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
+        except ruckig.RuckigError:
+            if not all(v > 0 for v in inp.max_jerk):
+                raise
+            # Ruckig 0.19 fails on inputs exactly at the boundary between two profile shapes (seen:
+            # a 2 mm step from rest at a = 10 m/s², j = 1000 m/s³, where 2a³/j² = 2 mm exactly). A
+            # jerk limit one part in a million lower moves off the boundary and changes nothing else.
+            inp.max_jerk = [v * (1.0 - 1e-6) for v in inp.max_jerk]
+            result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
     except ruckig.RuckigError as error:  # raised for inputs it refuses, e.g. a zero limit
         raise InvalidMotionParameter(f"trajectory generator refused the input: {error}") from None
     except ValueError as error:  # a result code the binding cannot name: −101, the motion would last too long

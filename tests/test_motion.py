@@ -506,3 +506,14 @@ def test_tracker_converts_a_cartesian_servo_to_joint_references(model):
     assert np.allclose(p, p0 + [0.05, -0.05, 0.03], atol=1e-10)
     with pytest.raises(UnreachableTarget):
         tracker.track(CartesianReference(np.array([3.0, 0, 0]), r0, np.zeros(3), np.zeros(3)), DT)
+
+
+def test_a_step_exactly_on_a_profile_boundary_is_still_planned():
+    """Ruckig 0.19 fails on a 2 mm step from rest at a = 10 m/s², j = 1000 m/s³ (2a³/j² = 2 mm:
+    exactly between two profile shapes); the overlay study hit it. The servo must still plan it."""
+    p0 = np.array([0.55319091796875, 0.2693441162109375, 0.3497145690917969])
+    servo = CartesianServo(p0, np.eye(3), CartesianLimits(1.0, 10.0, 1000.0))
+    target = np.array([0.557681640625, 0.2740759887695313, 0.3517145690917969])
+    servo.set_target(target, np.eye(3))
+    reference = servo.step(1.0)
+    assert servo.at_goal and np.allclose(reference.position, target, atol=1e-12)
