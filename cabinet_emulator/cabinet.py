@@ -86,6 +86,10 @@ class Cabinet:
     # -- life cycle -----------------------------------------------------------------------------
 
     def start(self) -> None:
+        if self.clock.name == "realtime":
+            # Real time leaves the simulation thread idle most of each tick: it computes the state
+            # there, so that a poll only copies it instead of waiting for the computation.
+            self.clock.after_ticks = self._measurements
         self.clock.start()
 
     def close(self) -> None:

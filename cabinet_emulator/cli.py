@@ -94,6 +94,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):
         log.warning("listening on %s: any peer that reaches this port can move the robot%s", args.host,
                     "" if args.allow else " (no --allow list given)")
+    # The simulation thread and the server thread share the GIL; a short switch interval lets a
+    # command that has arrived take it within a fraction of a control tick (default: 5 ms).
+    sys.setswitchinterval(2e-4)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -87,6 +87,8 @@ class ThreadedClock(Clock):
         self._thread: Optional[threading.Thread] = None
         self.ticks = 0
         self.overruns = 0        # realtime: times the simulation fell behind and skipped ahead
+        #: Called under the lock after each batch of ticks (the cabinet precomputes its state there).
+        self.after_ticks = None
 
     def start(self) -> None:
         if self._thread is not None:
@@ -120,6 +122,8 @@ class ThreadedClock(Clock):
             with lock:
                 for _ in range(due):
                     tick()
+                if self.after_ticks is not None:
+                    self.after_ticks()
             done_ticks += due
             self.ticks += due
             if not self.realtime:
