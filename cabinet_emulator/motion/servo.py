@@ -1,0 +1,129 @@
+"""Servo motions (SmartServo, SmartServoLIN): targets that may be replaced at any time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import ruckig
+
+from .base import (
+    CartesianLimits, CartesianReference, InvalidMotionParameter, JointLimits, JointReference,
+    N_AXES, _rotation, _vector,
+)
+from .joint import (
+    _SampledJointTrajectory, _calculate, _check_goal, _check_position_extrema, _check_start,
+    _joint_input,
+)
+from .rotation import _exp_with_rate, _rotation_vector
+
+
+class JointServo:
+    """SmartServo: a joint target that may be replaced at any time without stopping in between.
+
+    Each set_target re-plans from the current reference (position, velocity and acceleration), so
+    the reference stays continuous; step(dt) advances it. The limits are fixed at creation, as the
+    real SmartServo copies them once. Without a target the servo holds its start position. A
+    target outside the joint limits (or one the current velocity would overshoot them to reach)
+    raises UnreachableTarget and the servo keeps following its previous target.
+    """
+
+    def __init__(self, start: JointReference, limits: JointLimits, minimum_duration: float = 0.0):
+        self.limits = limits
+        self.minimum_duration = float(minimum_duration)
+        if not (math.isfinite(self.minimum_duration) and self.minimum_duration >= 0):
+            raise InvalidMotionParameter("minimum_duration must be ≥ 0 s")
+        self.reference = _check_start(start)
+        self.target = self.reference.q.copy()
+        self._plan: _SampledJointTrajectory | None = None
+        self._t = 0.0
+
+    def set_target(self, q_goal) -> None:
+        goal = _check_goal(q_goal, self.limits)
+        inp = _joint_input(self.reference, self.limits)
+        inp.target_position = goal.tolist()
+        inp.minimum_duration = self.minimum_duration
+        trajectory = _calculate(inp, N_AXES)
+        _check_position_extrema(trajectory, self.limits, self.reference.q)
+        self.target, self._plan, self._t = goal, _SampledJointTrajectory(trajectory, goal), 0.0
+
+    def step(self, dt: float) -> JointReference:
+        if self._plan is not None:
+            self._t += dt
+            self.reference = self._plan.sample(self._t)
+        return self.reference
+
+    @property
+    def at_goal(self) -> bool:
+        return self._plan is None or self._t >= self._plan.duration
+
+
+class CartesianServo:
+    """SmartServoLIN: a TCP pose target that may be replaced at any time.
+
+    One 6-DoF Ruckig plan over the position and the rotation vector r of the orientation relative
+    to the start (R = exp(r)·R_start), with per-axis limits (as Sunrise's setMaxTranslationVelocity
+    / setMaxOrientationVelocity take one value per axis). Phase synchronisation makes a move that
+    starts at rest a straight line in position and a constant-axis rotation. Each orientation
+    target is reached the short way from the current orientation. The orientation limits bound the
+    rates of the rotation vector, which equal the angular velocity only near the start
+    orientation; re-create the servo rather than turn it by more than about π from its start.
+    The servo does not check reachability: CartesianToJoint does, tick by tick.
+    """
+
+    def __init__(self, start_position, start_rotation, limits: CartesianLimits,
+                 minimum_duration: float = 0.0):
+        self.start_rotation = _rotation(start_rotation, "start rotation")
+        self.minimum_duration = float(minimum_duration)
+        self._limits = limits
+        # Position and rotation vector, their rates and accelerations, as Ruckig's lists.
+        self._state = (_vector(start_position, 3, "start position").tolist() + [0.0] * 3,
+                       [0.0] * 6, [0.0] * 6)
+        self.reference = self._reference(*self._state[:2])
+        self._trajectory = None
+        self._duration = 0.0
+        self._t = 0.0
+
+    def set_target(self, position, rotation) -> None:
+        target = np.concatenate([_vector(position, 3, "position"),
+                                 self._nearest_rotation_vector(_rotation(rotation, "rotation"))])
+        limits = self._limits
+        inp = ruckig.InputParameter(6)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = self._state
+        inp.target_position = target.tolist()
+        inp.max_velocity = [limits.velocity] * 3 + [limits.orientation_velocity] * 3
+        inp.max_acceleration = [limits.acceleration] * 3 + [limits.orientation_acceleration] * 3
+        inp.max_jerk = [limits.jerk] * 3 + [limits.orientation_jerk] * 3
+        inp.synchronization = ruckig.Synchronization.Phase
+        inp.minimum_duration = self.minimum_duration
+        self._trajectory = _calculate(inp, 6)
+        self._duration, self._t, self._target = float(self._trajectory.duration), 0.0, target
+
+    def _nearest_rotation_vector(self, rotation: np.ndarray) -> np.ndarray:
+        r = _rotation_vector(rotation @ self.start_rotation.T)
+        angle = np.linalg.norm(r)
+        if angle > 1e-9:  # the other representation of the same rotation, r − 2π·r̂
+            other = r * (1.0 - 2.0 * math.pi / angle)
+            current = np.array(self._state[0][3:])
+            if np.linalg.norm(other - current) < np.linalg.norm(r - current):
+                return other
+        return r
+
+    def _reference(self, x, xd) -> CartesianReference:
+        rotation, angular_velocity = _exp_with_rate(x[3], x[4], x[5], xd[3], xd[4], xd[5])
+        return CartesianReference(np.array(x[:3]), rotation @ self.start_rotation,
+                                  np.array(xd[:3]), angular_velocity)
+
+    def step(self, dt: float) -> CartesianReference:
+        if self._trajectory is not None:
+            self._t += dt
+            if self._t >= self._duration:
+                self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
+            else:
+                self._state = self._trajectory.at_time(self._t)
+            self.reference = self._reference(*self._state[:2])
+        return self.reference
+
+    @property
+    def at_goal(self) -> bool:
+        return self._trajectory is None or self._t >= self._duration

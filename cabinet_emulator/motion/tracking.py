@@ -1,0 +1,169 @@
+"""From Cartesian paths to joint references: checked, time-scaled plans and tick-by-tick IK."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import (
+    CHECK_STEP_ANGLE, CHECK_STEP_LENGTH, CartesianReference, InvalidMotionParameter,
+    JointLimits, JointReference, N_AXES, UnreachableTarget, _MAX_PATH_LENGTH,
+    _START_POSE_TOLERANCE, _vector,
+)
+from .joint import _check_start
+from .rotation import _rotation_vector
+from .cartesian import _PathMotion
+
+
+def _damped_pinv_solve(jacobian: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
+    # q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ x: least-norm joint rate, bounded near singularities.
+    return jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(6), twist)
+
+
+class CartesianToJoint:
+    """Tick-by-tick conversion of Cartesian references to joint references (for servoing).
+
+    q from `model.ik` seeded with the previous solution, q̇ = J⁺(q)·twist (damped least squares), q̈
+    the finite difference of q̇ over the tick. Raises UnreachableTarget when IK fails or leaves the
+    joint limits; the tracker keeps its last state so the cabinet can brake from it.
+    """
+
+    def __init__(self, model, start: JointReference, damping: float = 1e-3,
+                 ik_tolerance: float = 1e-8):
+        self.model = model
+        self.damping = damping
+        # Tighter than the model's default (1e-6) so that q and J⁺·twist agree: a 1e-6 rad error
+        # in q per tick is a 1e-3 rad/s disagreement between Δq/dt and q̇. 1e-8 costs ~0.7 more
+        # IK iterations per tick; tighter buys nothing over the O(dt²) discretisation.
+        self.ik_tolerance = ik_tolerance
+        self.reference = _check_start(start)
+
+    def track(self, target: CartesianReference, dt: float) -> JointReference:
+        if not dt > 0:
+            raise InvalidMotionParameter(f"dt must be > 0, got {dt!r}")
+        # Seeded with the first-order prediction q + q̇·dt, IK converges in one iteration per tick.
+        seed = self.reference.q + self.reference.qd * dt
+        q = self.model.ik(target.position, target.rotation, seed,
+                          position_tolerance=self.ik_tolerance, rotation_tolerance=self.ik_tolerance)
+        if q is None or not self.model.within_limits(q):
+            raise UnreachableTarget("no IK solution within the joint limits for the TCP target")
+        q = np.asarray(q, dtype=np.float64)
+        twist = np.concatenate([target.linear_velocity, target.angular_velocity])
+        qd = _damped_pinv_solve(self.model.jacobian(q), twist, self.damping)
+        self.reference = JointReference(q, qd, (qd - self.reference.qd) / dt)
+        return self.reference
+
+
+class PlannedCartesianMotion:
+    """A Cartesian motion checked against the arm, with its joint-space path precomputed.
+
+    The joint path is a cubic Hermite spline in u through IK solutions every CHECK_STEP_LENGTH /
+    CHECK_STEP_ANGLE; sample(t) evaluates u(t) and the spline, so a tick costs a few µs and needs
+    no IK (IK per tick costs ~50 µs and would make sample() depend on the previous call). The
+    spline is C¹: q̈ steps slightly at the knots (~0.1 rad/s² on a 0.5 m/s LIN).
+    """
+
+    def __init__(self, cartesian: _PathMotion, knots_q: np.ndarray, knots_dq: np.ndarray):
+        self.cartesian = cartesian
+        self._segments = len(knots_q) - 1
+        h = 1.0 / self._segments
+        q0, q1 = knots_q[:-1], knots_q[1:]
+        m0, m1 = knots_dq[:-1] * h, knots_dq[1:] * h
+        # q(s) = c0 + c1 s + c2 s² + c3 s³ on each segment, s ∈ [0, 1].
+        self._coefficients = np.stack(
+            [q0, m0, 3 * (q1 - q0) - 2 * m0 - m1, 2 * (q0 - q1) + m0 + m1], axis=1)
+        self.knots_q = knots_q
+        self._final = JointReference.at_rest(knots_q[-1])
+
+    @property
+    def duration(self) -> float:
+        return self.cartesian.duration
+
+    @property
+    def time_scale(self) -> float:
+        """How much plan_cartesian_motion slowed the Cartesian profile for the joints (≥ 1)."""
+        return self.cartesian.time_scale
+
+    def sample(self, t: float) -> JointReference:
+        if t >= self.cartesian.duration:
+            return self._final
+        u, du, ddu = self.cartesian.path_state(t)
+        n = self._segments
+        x = u * n
+        i = min(int(x), n - 1)
+        s = x - i
+        # Rows: q, dq/du, d²q/du² from the segment's cubic (one small matmul is the cheapest).
+        basis = np.array([[1.0, s, s * s, s * s * s], [0.0, n, 2.0 * n * s, 3.0 * n * s * s],
+                          [0.0, 0.0, 2.0 * n * n, 6.0 * n * n * s]])
+        q, dq_du, d2q_du2 = basis @ self._coefficients[i]
+        return JointReference(q, dq_du * du, d2q_du2 * (du * du) + dq_du * ddu)
+
+    def sample_cartesian(self, t: float) -> CartesianReference:
+        return self.cartesian.sample(t)
+
+
+def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimits,
+                          margin: float = 0.01, max_step_jump: float = 0.25,
+                          damping: float = 1e-6, ik_tolerance: float = 1e-10
+                          ) -> PlannedCartesianMotion:
+    """Accept a LIN/CIRC only if the arm can follow it, slowing it down if its joints need it.
+
+    Samples the path every CHECK_STEP_LENGTH / CHECK_STEP_ANGLE and at the end, solves IK seeded
+    with the previous sample, and refuses (UnreachableTarget) if a solution is missing, outside
+    the joint limits, or jumps by more than max_step_jump rad between samples (a singularity or a
+    change of arm configuration). Then it stretches the profile in time by the factor that keeps
+    every joint velocity and acceleration at the samples within (1 − margin) of `limits`.
+    Joint jerk is not checked. IK is asked for ik_tolerance (m and rad) because the joint path
+    is only as straight as its knots.
+    """
+    q_start = _vector(q_start, N_AXES, "q_start")
+    p, r = model.tcp_pose(q_start)
+    p0, r0 = motion.pose_at(0.0)
+    if np.linalg.norm(p - p0) > _START_POSE_TOLERANCE or \
+            np.linalg.norm(_rotation_vector(r.T @ r0)) > _START_POSE_TOLERANCE:
+        raise InvalidMotionParameter("the Cartesian motion does not start at the TCP pose of q_start")
+    if not motion.length <= _MAX_PATH_LENGTH:   # NaN too (points so far apart the geometry overflowed)
+        raise UnreachableTarget(f"a path of {motion.length} m is longer than any the arm can follow")
+    steps = max(1, math.ceil(motion.length / CHECK_STEP_LENGTH),
+                math.ceil(motion.angle / CHECK_STEP_ANGLE))
+    u_knots = np.linspace(0.0, 1.0, steps + 1)
+    knots_q = np.empty((steps + 1, N_AXES))
+    knots_dq = np.empty((steps + 1, N_AXES))
+    knots_q[0] = q_start
+    jacobians = [model.jacobian(q_start)]
+    for k in range(1, steps + 1):
+        position, rotation = motion.pose_at(u_knots[k])
+        q = model.ik(position, rotation, knots_q[k - 1], position_tolerance=ik_tolerance,
+                     rotation_tolerance=ik_tolerance)
+        where = f"at {100 * u_knots[k]:.1f} % of the path (TCP {np.round(position, 4).tolist()} m)"
+        if q is None:
+            raise UnreachableTarget(f"no IK solution {where}")
+        q = np.asarray(q, dtype=np.float64)
+        if not model.within_limits(q):
+            raise UnreachableTarget(f"IK solution outside the joint limits {where}")
+        if np.abs(q - knots_q[k - 1]).max() > max_step_jump:
+            raise UnreachableTarget(f"joint path jumps {where} (singularity or configuration "
+                                    f"change)")
+        knots_q[k] = q
+        jacobians.append(model.jacobian(q))
+    # Tangents dq/du: the task-space part exactly J⁺·dX/du, the null-space (elbow) part from the
+    # knots themselves. J⁺·dX/du alone would disagree with where IK put the elbow, by O(step),
+    # and the spline's q̈ would jump by O(1) at every knot.
+    along_knots = np.gradient(knots_q, u_knots, axis=0, edge_order=2) if steps > 1 else \
+        np.repeat(knots_q[1:] - knots_q[:1], 2, axis=0)
+    for k, (u, jacobian) in enumerate(zip(u_knots, jacobians)):
+        pinv = jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + damping**2 * np.eye(6))
+        knots_dq[k] = pinv @ motion.path_derivative(u) + along_knots[k] - pinv @ (
+            jacobian @ along_knots[k])
+    # Joint rates along the unscaled profile at each sample: q̇ = q'·u̇, q̈ = q''·u̇² + q'·ü.
+    knots_ddq = np.gradient(knots_dq, u_knots, axis=0)
+    slow_down = 1.0
+    for k, u in enumerate(u_knots):
+        _, du, ddu = motion.path_state(motion.time_at(u))
+        qd = np.abs(knots_dq[k] * du)
+        qdd = np.abs(knots_ddq[k] * du * du + knots_dq[k] * ddu)
+        slow_down = max(slow_down, (qd / limits.v_max).max() / (1.0 - margin),
+                        math.sqrt((qdd / limits.a_max).max() / (1.0 - margin)))
+    slowed = motion.slowed(slow_down) if slow_down > 1.0 else motion
+    return PlannedCartesianMotion(slowed, knots_q, knots_dq)
