@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import logging
 import signal
 import sys
@@ -77,6 +78,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", choices=sorted(SCENES), default="table")
     p.add_argument("--tool", action="append", type=_tool, default=[], metavar="NAME:x,y,z[,a,b,c]",
                    help="a tool of the cabinet's tool list (400 selects by position), offset in mm and degrees")
+    p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
+                   help="time constant of a first-order filter on the external torque estimate (default 0: raw)")
     p.add_argument("--timestep", type=float, default=1e-3, help="control and physics period in s (default 0.001)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
@@ -87,8 +90,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     if not 0 < args.timestep <= 0.01:
         parser().error("--timestep must be in (0, 0.01] s")
+    if not (math.isfinite(args.sensor_filter) and args.sensor_filter >= 0):
+        parser().error("--sensor-filter must be a finite time ≥ 0 s")
     cabinet = Cabinet(robot=args.robot, scene=args.scene, clock=args.clock, timestep=args.timestep,
-                      tools=args.tool)
+                      tools=args.tool, sensor_filter=args.sensor_filter)
     server = CabinetServer(cabinet, Codec(args.double), host=args.host, port=args.port,
                            connect=args.connect, allowed_peers=args.allow)
     if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):
