@@ -188,6 +188,7 @@ class World:
             raise ValueError(f"sensor_filter must be a time constant ≥ 0 s, got {sensor_filter!r}")
         self._filter_gain = 1.0 if sensor_filter == 0 else 1.0 - np.exp(-timestep / sensor_filter)
         self._tau_ext = np.zeros(len(joints))
+        self._quiet = False
         self._hooks = [hook_factory(self)] if callable(hook_factory) else []
         self.reset(np.zeros(len(joints)))
 
@@ -258,6 +259,8 @@ class World:
         # are the robot's own mechanics, not the environment.
         m, d = self.mj_model, self.mj_data
         if d.ncon == 0:
+            if not self._pushes and self._quiet:
+                return          # nothing touches the arm and the estimate has decayed to zero
             self._qfrc_contact[:] = 0.0
         else:
             force = d.efc_force.copy()
@@ -265,6 +268,10 @@ class World:
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
         raw = (self._qfrc_contact + self._qfrc_push)[self._dof]
         self._tau_ext += self._filter_gain * (raw - self._tau_ext)
+        # A filtered estimate decays forever; below 1e-12 Nm it is zero, and the quiet case is cheap.
+        self._quiet = d.ncon == 0 and not self._pushes and not (np.abs(self._tau_ext) > 1e-12).any()
+        if self._quiet:
+            self._tau_ext[:] = 0.0
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:
