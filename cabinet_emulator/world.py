@@ -199,16 +199,16 @@ class World:
 
     @property
     def q(self) -> np.ndarray:
-        return self.mj_data.qpos[self._qadr].copy()
+        return self.mj_data.qpos[self._qadr]   # fancy indexing already copies
 
     @property
     def qd(self) -> np.ndarray:
-        return self.mj_data.qvel[self._dof].copy()
+        return self.mj_data.qvel[self._dof]   # fancy indexing already copies
 
     @property
     def qdd(self) -> np.ndarray:
         """Joint acceleration of the last step (rad/s²)."""
-        return self.mj_data.qacc[self._dof].copy()
+        return self.mj_data.qacc[self._dof]   # fancy indexing already copies
 
     @property
     def applied_torque(self) -> np.ndarray:

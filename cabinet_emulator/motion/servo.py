@@ -116,7 +116,10 @@ class CartesianServo:
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
+            was_at_goal = self._t >= self._duration
             self._t += dt
+            if was_at_goal:
+                return self.reference      # resting at the target: the reference no longer changes
             if self._t >= self._duration:
                 self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
             else:
