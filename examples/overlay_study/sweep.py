@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
-import fcntl
 import json
 import logging
 import multiprocessing
@@ -23,6 +22,11 @@ import os
 import traceback
 from pathlib import Path
 from typing import Callable, Iterable, List, Optional
+
+try:                       # POSIX; elsewhere sweeps are not locked against each other
+    import fcntl
+except ImportError:        # pragma: no cover
+    fcntl = None
 
 from .parameters import RunSpec
 from .run import Setup, run_one
@@ -106,6 +110,9 @@ def sweep(specs: Iterable[RunSpec], setup: Setup, out_dir: Path, workers: int = 
 @contextlib.contextmanager
 def _exclusive(out_dir: Path):
     """One sweep per results folder at a time: a second one would run the same runs again."""
+    if fcntl is None:
+        yield
+        return
     with open(out_dir / ".lock", "w") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
