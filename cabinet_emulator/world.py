@@ -47,7 +47,6 @@ _WRENCH_DAMPING = 1e-8
 # self-contact is a real collision and is kept.
 _SELF_EXCLUDES = [(5, 7)]
 
-_FIRST_CONTACT_TYPE = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS)  # contact types sort last
 
 
 def apply_contact_settings(geom) -> None:
@@ -263,8 +262,9 @@ class World:
                 return          # nothing touches the arm and the estimate has decayed to zero
             self._qfrc_contact[:] = 0.0
         else:
+            # Constraint rows come ordered equality, friction loss, limits, contacts.
             force = d.efc_force.copy()
-            force[d.efc_type < _FIRST_CONTACT_TYPE] = 0.0
+            force[:d.ne + d.nf + d.nl] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
         raw = (self._qfrc_contact + self._qfrc_push)[self._dof]
         self._tau_ext += self._filter_gain * (raw - self._tau_ext)
