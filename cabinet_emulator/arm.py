@@ -114,6 +114,11 @@ class Arm:
         return self._motion is not None or self.servo_active
 
     @property
+    def motion_duration(self) -> float:
+        """Planned duration [s] of the standard motion being executed (0 when there is none)."""
+        return self._motion.duration if self._motion is not None else 0.0
+
+    @property
     def servo_active(self) -> bool:
         return self._joint_servo is not None or self._cartesian_servo is not None
 
@@ -288,7 +293,7 @@ class Arm:
         if self._cartesian_servo is not None:
             target = self._cartesian_servo.step(dt)
             self._ticks_since_ik += 1
-            if getattr(self.controller, "follows_cartesian", False) and self._ticks_since_ik < POSTURE_IK_TICKS:
+            if self.controller.follows_cartesian and self._ticks_since_ik < POSTURE_IK_TICKS:
                 posture = self._tracker.reference
                 return JointReference(posture.q, posture.qd, _ZEROS, target)
             try:

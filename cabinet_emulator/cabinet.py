@@ -71,7 +71,7 @@ class Cabinet:
         self.world.reset(self.home)
         self.arm = Arm(self.model, self.world)
         self.arm.on_motion_error = self._motion_failed
-        self.arm.on_motion_start = self._motion_starting
+        self.arm.on_motion_start = self._restart_controller
         self.arm.on_motion_end = self._motion_ended
         self.conditions = Conditions()
         self.arm.monitors.append(lambda arm: self.conditions.any_enabled and self.conditions.check(self.world))
@@ -187,8 +187,7 @@ class Cabinet:
 
     def _end_overlay(self) -> None:
         """A stopped or aborted motion takes its overlay with it (stay-active or not): stop means stop."""
-        if getattr(self.arm.controller, "pattern", None) is not None:
-            self.arm.controller.pattern_start = None
+        self.arm.controller.pattern_start = None
 
     def state_frame(self, status: bool) -> np.ndarray:
         arm = self.arm
@@ -294,34 +293,27 @@ class Cabinet:
         return PositionController(self.model)
 
     def _apply_control_mode(self) -> None:
-        """A new mode holds the arm where it is, under the current parameters; in the sine mode the
-        pattern starts at once (the hold is itself an overlaid motion)."""
+        """A new mode holds the arm where it is; the hold is itself an overlaid motion."""
         self.arm.rebase()
+        self._restart_controller()
+
+    def _restart_controller(self) -> None:
+        """The mode's law with the current parameters (changes made while idle apply from the next
+        motion on, as the original reuses its mode objects); in the sine mode its pattern starts now."""
         self._update_controller(keep_pattern=False)
-        controller = self.arm.controller
-        if getattr(controller, "pattern", None) is not None:
-            controller.pattern_start = self.world.time
+        if self.arm.controller.pattern is not None:
+            self.arm.controller.pattern_start = self.world.time
 
     def _update_controller(self, keep_pattern: bool) -> None:
         previous = self.arm.controller
         controller = self._controller(self.settings.control_mode)
-        if keep_pattern and getattr(previous, "pattern_start", None) is not None and \
-                getattr(controller, "pattern", None) is not None:
+        if keep_pattern and controller.pattern is not None:
             controller.pattern_start = previous.pattern_start
         self.arm.set_controller(controller)
 
-    def _motion_starting(self) -> None:
-        # Parameters changed while idle apply from the next motion on; the overlay restarts with it.
-        self._update_controller(keep_pattern=False)
-        controller = self.arm.controller
-        if getattr(controller, "pattern", None) is not None:
-            controller.pattern_start = self.world.time
-
     def _motion_ended(self) -> None:
-        controller = self.arm.controller
-        if getattr(controller, "pattern", None) is not None and \
-                not self.settings.overlay.stay_active_until_pattern_finished:
-            controller.pattern_start = None
+        if not self.settings.overlay.stay_active_until_pattern_finished:
+            self._end_overlay()
 
     def _tool(self, args):
         value = args[0]
@@ -393,7 +385,7 @@ class Cabinet:
         except MotionError as error:
             raise Refused(Error.VALUE_ERROR, f"motion refused: {error}") from None
         if self.settings.execution_type == ExecutionType.SYNCHRONOUS:
-            return self.arm._motion.duration if self.arm._motion is not None else 0.0
+            return self.arm.motion_duration
         return None
 
     def _joint_position(self, args):

@@ -1,7 +1,7 @@
 """Torque laws of the emulated cabinet: each turns a reference and the measured state into joint torques.
 
-A controller is a small object with ``torque(reference, q, qd) -> τ`` and ``reset(q)``; the arm calls
-it once per control tick, so new laws (joint impedance, Cartesian impedance, overlays) slot in beside
+A controller is a small object with ``torque(reference, q, qd) -> τ`` (see ``Controller``); the arm
+calls it once per control tick, so new laws (joint impedance, Cartesian impedance, overlays) slot in beside
 the position controller without touching the arm.
 """
 
@@ -12,10 +12,23 @@ import pinocchio as pin
 
 from .settings import NO_LIMIT
 
-__all__ = ["PositionController", "JointImpedanceController", "CartesianImpedanceController"]
+__all__ = ["Controller", "PositionController", "JointImpedanceController", "CartesianImpedanceController"]
 
 
-class PositionController:
+class Controller:
+    """What the arm and the cabinet expect of every torque law (the defaults are the plain case)."""
+
+    time = 0.0                 # s, set by the arm every tick
+    violation = None           # a message when a limit of the law asks to abort the motion
+    follows_cartesian = False  # takes a reference's TCP pose directly when it carries one
+    pattern = None             # the overlay ForcePattern, for the sine mode
+    pattern_start = None       # when that pattern (re)started; None: not running
+
+    def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class PositionController(Controller):
     """Stiff joint-space tracking, as KUKA's position controller behaves: computed torque.
 
     τ = RNEA(q, q̇, q̈_ref + Kp·e + Kd·ė) with Kp = ω², Kd = 2ω (critically damped error dynamics).
@@ -30,19 +43,13 @@ class PositionController:
         self.kp = bandwidth * bandwidth
         self.kd = 2.0 * bandwidth
 
-    violation = None   # position control never aborts a motion by itself
-    time = 0.0
-
-    def reset(self, q) -> None:
-        pass
-
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         error = reference.q - q
         error_rate = reference.qd - qd
         return self.model.rnea(q, qd, reference.qdd + self.kp * error + self.kd * error_rate)
 
 
-class JointImpedanceController:
+class JointImpedanceController(Controller):
     """A spring-damper per joint around the reference, with the arm's dynamics compensated.
 
     τ = RNEA(q, q̇, q̈_ref) + K·(q_ref − q) + D·(q̇_ref − q̇), D_i = 2·ζ_i·√(K_i·M_ii): at rest an
@@ -54,11 +61,6 @@ class JointImpedanceController:
         self.model = model
         self.stiffness = np.array(stiffness, dtype=np.float64)
         self.damping_ratio = np.array(damping_ratio, dtype=np.float64)
-        self.violation = None
-        self.time = 0.0
-
-    def reset(self, q) -> None:
-        pass
 
     def torque(self, reference, q, qd):
         inertia = np.diagonal(self.model.mass_matrix(q))
@@ -71,7 +73,7 @@ class JointImpedanceController:
 MODEL_UPDATE_TICKS = 10
 
 
-class CartesianImpedanceController:
+class CartesianImpedanceController(Controller):
     """A spring-damper at the TCP, in the TCP frame, around the pose of the reference.
 
     F = K·e + D·ė + F_add + F_overlay(t), clamped to the maximum control force, applied as
@@ -109,17 +111,12 @@ class CartesianImpedanceController:
         self._limits_deviation = bool(np.any(self.max_deviation < NO_LIMIT * 1e-3))
         self._limits_position = bool(np.any(self.position_limit < NO_LIMIT * 1e-3))
         self.pattern = pattern          # a ForcePattern, or None
-        self.pattern_start = None       # time the pattern (re)started; None: not running
-        self.time = 0.0                 # set by the arm each tick
-        self.violation = None
         self.last_force = np.zeros(6)   # the controller's TCP wrench, TCP frame (for tests and logs)
         self.last_deviation = np.zeros(6)
         self._r6 = np.zeros((6, 6))
         self._error = np.zeros(6)
         self._ticks_to_update = 0
 
-    def reset(self, q) -> None:
-        self.violation = None
 
     def overlay_force(self, deviation: np.ndarray) -> np.ndarray:
         if self.pattern is None or self.pattern_start is None:
