@@ -15,7 +15,7 @@ import threading
 from typing import Iterable, Optional, Tuple
 
 from libiiwa.errors import LinkError
-from libiiwa.link import PeerFilter, read_exactly
+from libiiwa.link import PeerFilter, listening_socket, read_exactly
 from libiiwa.protocol import Codec
 
 __all__ = ["CabinetServer"]
@@ -69,11 +69,7 @@ class CabinetServer:
     def bind(self) -> Tuple[str, int]:
         """Listen role: bind now (so the port is known before serving); returns the address."""
         if self.connect_to is None and self._listener is None:
-            family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
-            listener = socket.socket(family, socket.SOCK_STREAM)
-            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            listener.bind((self.host, self.port))
-            listener.listen(4)
+            listener = listening_socket(self.host, self.port, backlog=4)
             self._listener = listener
             self.port = listener.getsockname()[1]
             log.info("cabinet emulator listening on %s:%d", self.host, self.port)

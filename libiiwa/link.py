@@ -18,7 +18,7 @@ import numpy as np
 from .errors import LinkClosed, LinkError, LinkTimeout
 from .protocol import Codec
 
-__all__ = ["Link", "read_exactly", "PeerFilter"]
+__all__ = ["Link", "read_exactly", "PeerFilter", "listening_socket"]
 
 log = logging.getLogger("libiiwa.link")
 
@@ -69,6 +69,19 @@ def read_exactly(sock: socket.socket, size: int, deadline: Optional[float] = Non
     return bytes(buffer)
 
 
+def listening_socket(ip: str, port: int, backlog: int = 1) -> socket.socket:
+    """A TCP socket bound to ip:port (IPv6 when the address has a colon) and listening."""
+    sock = socket.socket(socket.AF_INET6 if ":" in ip else socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((ip, port))
+        sock.listen(backlog)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 def _tune(sock: socket.socket) -> None:
     # Frames are tiny and strictly request/response: Nagle plus delayed ACK would add ~40 ms.
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -99,12 +112,8 @@ class Link:
                accept_timeout: Optional[float] = None, timeout: Optional[float] = None) -> "Link":
         """Bind, wait for one peer (skipping any not on the allow-list), and stop listening."""
         peers = PeerFilter(allowed_peers)
-        family = socket.AF_INET6 if ":" in ip else socket.AF_INET
-        server = socket.socket(family, socket.SOCK_STREAM)
+        server = listening_socket(ip, port)
         try:
-            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            server.bind((ip, port))
-            server.listen(1)
             deadline = None if accept_timeout is None else time.monotonic() + accept_timeout
             log.info("waiting for the cabinet on %s:%d", ip, port)
             while True:
