@@ -41,7 +41,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cabinet_emulator.emulator import Emulator
-from emulator_fixtures import wait_until
+from emulator_fixtures import RawPeer, wait_until
 from cabinet_emulator.model import HOME
 from libiiwa import LibIiwa
 from libiiwa.link import read_exactly
@@ -335,13 +335,11 @@ class UnexpectedErrors(logging.Handler):
         logging.getLogger("cabinet_emulator").removeHandler(self)
 
 
-class FuzzPeer:
+class FuzzPeer(RawPeer):
     """A raw TCP peer that pipelines whole batches of frames (or any bytes) and reads the replies."""
 
     def __init__(self, address, double_precision: bool = False) -> None:
-        self.codec = Codec(double_precision)
-        self.sock = socket.create_connection(address, timeout=WAIT)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        super().__init__(address, double_precision)
         self.sent_bytes = 0
         self.replies = 0
 
@@ -381,13 +379,6 @@ class FuzzPeer:
             return True
         finally:
             self.sock.settimeout(WAIT)
-
-    def close(self) -> None:
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self.sock.close()
 
 
 def assert_still_serves(emulator: Emulator) -> None:
