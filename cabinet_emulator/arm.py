@@ -84,8 +84,10 @@ class Arm:
         self.on_motion_end: Optional[Callable[[], None]] = None
         self.broken = False          # the last standard motion was broken by a monitor
         self.failed = False          # the last motion was aborted by an error (e.g. a controller limit)
-        self._safe_speed = SAFETY_SPEED * model.v_max
-        self._speed_reserve = SAFETY_EXCESS * model.v_max
+        # Python floats: the supervision runs every tick, on 7 values.
+        self._safe_speed_list = (SAFETY_SPEED * model.v_max).tolist()
+        self._speed_reserve_list = (SAFETY_EXCESS * model.v_max).tolist()
+        self._safe_speed_min = min(self._safe_speed_list)
         self._safety_braking = False
 
     # -- measurements ---------------------------------------------------------------------------
@@ -250,16 +252,19 @@ class Arm:
                 self._safety_braking = False
             return
         world = self.world
-        qd, qdd = world.qd, world.qdd
-        speed = np.abs(qd) + np.abs(qdd) * self.dt      # this tick's and (a bound on) the next's
-        if not (speed > self._safe_speed).any():
+        qd, qdd = world.velocity, world.acceleration
+        # A bound on this tick's and the next's speed of every joint, in Python floats (cheaper than
+        # numpy for 7 values): below the lowest threshold nothing needs a closer look.
+        if max(map(abs, qd.tolist())) + max(map(abs, qdd.tolist())) * self.dt <= self._safe_speed_min:
             return
-        speed = np.maximum(np.abs(qd), np.abs(qd + qdd * self.dt))
-        runaway = (speed > self._safe_speed) & (speed > np.abs(self.reference.qd) + self._speed_reserve)
-        if runaway.any():
-            joint = int(np.flatnonzero(runaway)[0])
-            self.safety_stop(f"safety stop: joint A{joint + 1} at {world.qd[joint]:.3f} rad/s, "
-                             f"commanded {self.reference.qd[joint]:.3f} rad/s, near its speed limit")
+        dt = self.dt
+        for joint, (v, a, commanded, safe, reserve) in enumerate(zip(
+                qd.tolist(), qdd.tolist(), self.reference.qd.tolist(), self._safe_speed_list, self._speed_reserve_list)):
+            speed = max(abs(v), abs(v + a * dt))
+            if speed > safe and speed > abs(commanded) + reserve:
+                self.safety_stop(f"safety stop: joint A{joint + 1} at {v:.3f} rad/s, "
+                                 f"commanded {commanded:.3f} rad/s, near its speed limit")
+                return
 
     def safety_stop(self, reason: str) -> None:
         """Brake from where the arm actually is under stiff position control, whatever the mode.
@@ -304,9 +309,12 @@ class Arm:
             self._ticks_since_ik = 0
             return JointReference(joint.q, joint.qd, joint.qdd, target)
         reference = self.reference
-        if reference.qd.any() or reference.cartesian is not None:
-            return JointReference(reference.q, _ZEROS, _ZEROS)
-        return reference
+        if reference.cartesian is None:
+            if reference.qd is _ZEROS:
+                return reference                  # holding still already: the cheap common case
+            if not reference.qd.any():
+                return JointReference(reference.q, _ZEROS, reference.qdd)
+        return JointReference(reference.q, _ZEROS, _ZEROS)
 
     def _fail(self, message: str) -> None:
         log.warning("%s", message)

@@ -23,26 +23,30 @@ class Conditions:
         self.torque_lower = np.full(7, -1e6)        # Nm
         self.torque_upper = np.full(7, 1e6)
         self.fired_by = ""                          # which condition fired last, for logs
+        self.any_enabled = False   # kept by the setters: it is asked every control tick
 
-    @property
-    def any_enabled(self) -> bool:
-        return bool(self.force_enabled.any() or self.torque_enabled.any())
+    def _changed(self) -> None:
+        self.any_enabled = bool(self.force_enabled.any() or self.torque_enabled.any())
 
     def set_force(self, axis: int, threshold: float, tolerance: float) -> None:
         self.force_enabled[axis] = True
         self.force_threshold[axis] = threshold
         self.force_tolerance[axis] = tolerance
+        self._changed()
 
     def disable_force(self, axis: int) -> None:
         self.force_enabled[axis] = False
+        self._changed()
 
     def set_torque(self, joint: int, lower: float, upper: float) -> None:
         self.torque_enabled[joint] = True
         self.torque_lower[joint] = lower
         self.torque_upper[joint] = upper
+        self._changed()
 
     def disable_torque(self, joint: int) -> None:
         self.torque_enabled[joint] = False
+        self._changed()
 
     def check(self, world) -> bool:
         """True when any enabled condition is met (a normal force ≥ its threshold in magnitude, or

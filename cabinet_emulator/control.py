@@ -44,9 +44,14 @@ class PositionController(Controller):
         self.kd = 2.0 * bandwidth
 
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        error = reference.q - q
-        error_rate = reference.qd - qd
-        return self.model.rnea(q, qd, reference.qdd + self.kp * error + self.kd * error_rate)
+        # In place: the tick is Python, and each temporary array costs about a microsecond.
+        acceleration = reference.q - q
+        acceleration *= self.kp
+        acceleration += reference.qdd
+        rate_error = reference.qd - qd
+        rate_error *= self.kd
+        acceleration += rate_error
+        return self.model.rnea(q, qd, acceleration)
 
 
 class JointImpedanceController(Controller):

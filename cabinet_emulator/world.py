@@ -118,6 +118,15 @@ mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 
 # ------------------------------------------------------------------------------------- world
+def _block(indices) -> slice:
+    """The robot's contiguous rows of a MuJoCo array (the URDF is loaded first, so it owns the
+    leading ones); a slice gives views that need no copy per access."""
+    indices = [int(i) for i in indices]
+    if indices != list(range(indices[0], indices[0] + len(indices))):
+        raise RuntimeError(f"the robot's rows {indices} are not contiguous in the MuJoCo model")
+    return slice(indices[0], indices[0] + len(indices))
+
+
 class World:
     """MuJoCo plant of one arm on a scene. Not thread-safe: one thread owns it.
 
@@ -165,17 +174,20 @@ class World:
         self._scratch = mujoco.MjData(m)  # for kinematics off the simulated state
 
         joints = [m.joint(name).id for name in model.joint_names]
-        self._qadr = m.jnt_qposadr[joints].copy()
-        self._dof = m.jnt_dofadr[joints].copy()
-        self._act = np.array([m.actuator(name).id for name in model.joint_names])
+        self._qadr = _block(m.jnt_qposadr[joints])
+        self._dof = _block(m.jnt_dofadr[joints])
+        self._act = _block([m.actuator(name).id for name in model.joint_names])
         self._flange = m.body("flange").id
         # Bodies carried by the last joint: where a tool and its sensor would sit.
         link_7 = m.body("iiwa_link_7").id
         self._tool_side = {b for b in range(m.nbody) if _carried_by(m, b, link_7)}
         self._tau_max = model.tau_max.copy()
         self._v_max = model.v_max.copy()
+        self._slowest_limit = float(self._v_max.min())
+        self._bind_views()
 
         self._pushes: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
+        self._pushes_applied = True   # qfrc_applied may hold forces: clear it on the first step
         self._qfrc_push = np.zeros(m.nv)
         self._qfrc_contact = np.zeros(m.nv)
         self._jac = np.zeros((6, m.nv))
@@ -191,23 +203,39 @@ class World:
         self._hooks = [hook_factory(self)] if callable(hook_factory) else []
         self.reset(np.zeros(len(joints)))
 
+    def _bind_views(self) -> None:
+        # The robot's rows of MuJoCo's state arrays, bound once: MjData keeps its buffers for its
+        # lifetime, and a bound view saves the per-tick indexing (the tick is Python, ~1 µs per op).
+        d = self.mj_data
+        self._qpos_view = d.qpos[self._qadr]
+        self._qvel_view = d.qvel[self._dof]
+        self._qacc_view = d.qacc[self._dof]
+        self._ctrl_view = d.ctrl[self._act]
+        self.velocity = d.qvel[self._dof]
+        self.acceleration = d.qacc[self._dof]
+        self.velocity.flags.writeable = self.acceleration.flags.writeable = False
+
     # --------------------------------------------------------------------------- state
+    #: Live read-only views of qd and qdd, for checks within a tick (they change with every step).
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
     @property
     def time(self) -> float:
         return float(self.mj_data.time)
 
     @property
     def q(self) -> np.ndarray:
-        return self.mj_data.qpos[self._qadr]   # fancy indexing already copies
+        return self._qpos_view.copy()
 
     @property
     def qd(self) -> np.ndarray:
-        return self.mj_data.qvel[self._dof]   # fancy indexing already copies
+        return self._qvel_view.copy()
 
     @property
     def qdd(self) -> np.ndarray:
         """Joint acceleration of the last step (rad/s²)."""
-        return self.mj_data.qacc[self._dof]   # fancy indexing already copies
+        return self._qacc_view.copy()
 
     @property
     def applied_torque(self) -> np.ndarray:
@@ -231,19 +259,21 @@ class World:
     def step(self, tau) -> None:
         """Advance one timestep under joint torques `tau` (Nm), clipped to ±tau_max."""
         m, d = self.mj_model, self.mj_data
-        d.ctrl[self._act] = np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
+        self._ctrl_view[:] = tau     # the actuators' ctrlrange and forcerange clamp it to ±tau_max
         for hook in self._hooks:
             hook()
         # Split step so pushes are mapped with this step's kinematics, not the previous one's.
         mujoco.mj_step1(m, d)
-        self._apply_pushes()
+        if self._pushes or self._pushes_applied:
+            self._apply_pushes()
         mujoco.mj_step2(m, d)
         self._record_contact_torque()
         # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
-        # safety supervision stops the arm before this last resort is reached.
-        qvel = d.qvel[self._dof]
-        if (np.abs(qvel) > self._v_max).any():
-            d.qvel[self._dof] = np.clip(qvel, -self._v_max, self._v_max)
+        # safety supervision stops the arm before this last resort is reached. Python floats: a
+        # 7-vector check is cheaper so than as three numpy calls.
+        qvel = self._qvel_view
+        if max(map(abs, qvel.tolist())) > self._slowest_limit:
+            np.clip(qvel, -self._v_max, self._v_max, out=qvel)
 
     def _apply_pushes(self) -> None:
         d = self.mj_data
@@ -252,6 +282,7 @@ class World:
             point = d.xpos[body] if local_point is None else d.xpos[body] + d.xmat[body].reshape(3, 3) @ local_point
             mujoco.mj_applyFT(self.mj_model, d, force, torque, point, body, d.qfrc_applied)
         self._qfrc_push[:] = d.qfrc_applied
+        self._pushes_applied = bool(self._pushes)   # once cleared and zeroed, there is nothing to redo
 
     def _record_contact_torque(self) -> None:
         # Only contact rows of the constraint force: joint-limit (and any friction-loss) rows
