@@ -88,6 +88,7 @@ class Arm:
         self._safe_speed_list = (SAFETY_SPEED * model.v_max).tolist()
         self._speed_reserve_list = (SAFETY_EXCESS * model.v_max).tolist()
         self._safe_speed_min = min(self._safe_speed_list)
+        self._speed_reserve_min = min(self._speed_reserve_list)
         self._safety_braking = False
 
     # -- measurements ---------------------------------------------------------------------------
@@ -253,11 +254,15 @@ class Arm:
             return
         world = self.world
         qd, qdd = world.velocity, world.acceleration
-        # A bound on this tick's and the next's speed of every joint, in Python floats (cheaper than
-        # numpy for 7 values): below the lowest threshold nothing needs a closer look.
-        if max(map(abs, qd.tolist())) + max(map(abs, qdd.tolist())) * self.dt <= self._safe_speed_min:
-            return
+        # Bounds over all joints first, in Python floats (cheaper than numpy for 7 values): on this
+        # tick's and the next's speed, and on how much faster than commanded a joint may be. Below
+        # the lowest thresholds nothing needs a closer look (a planned motion lags by ~1e-4 rad/s).
         dt = self.dt
+        next_change = max(map(abs, qdd.tolist())) * dt
+        if max(map(abs, qd.tolist())) + next_change <= self._safe_speed_min:
+            return
+        if max(map(abs, (qd - self.reference.qd).tolist())) + next_change <= self._speed_reserve_min:
+            return
         for joint, (v, a, commanded, safe, reserve) in enumerate(zip(
                 qd.tolist(), qdd.tolist(), self.reference.qd.tolist(), self._safe_speed_list, self._speed_reserve_list)):
             speed = max(abs(v), abs(v + a * dt))

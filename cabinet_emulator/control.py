@@ -117,9 +117,12 @@ class CartesianImpedanceController(Controller):
         self._limits_position = bool(np.any(self.position_limit < NO_LIMIT * 1e-3))
         self.pattern = pattern          # a ForcePattern, or None
         self.last_force = np.zeros(6)   # the controller's TCP wrench, TCP frame (for tests and logs)
-        self.last_deviation = np.zeros(6)
+        self._additional = bool(np.any(self.additional_force != 0.0))
         self._r6 = np.zeros((6, 6))
+        self._base = np.zeros((2, 6))
         self._error = np.zeros(6)
+        self._null_state = np.zeros(14)
+        self._null_map = np.zeros((7, 14))
         self._ticks_to_update = 0
 
 
@@ -137,71 +140,89 @@ class CartesianImpedanceController(Controller):
         return force
 
     def torque(self, reference, q, qd):
+        # Written for few numpy calls (each costs a few tenths of a microsecond at these sizes, and
+        # `a @ b` three times `a.dot(b)`): error and rate share one 2×6 array and one change of frame.
         model = self.model
-        position, rotation = model.tcp_pose(q)
-        jacobian = model.jacobian(q)
+        position, rotation, jacobian = model.tcp_pose_and_jacobian(q)
         cartesian = reference.cartesian
         if cartesian is None:
             ref_position, ref_rotation = model.tcp_pose(reference.q)
         else:
             ref_position, ref_rotation = cartesian.position, cartesian.rotation
-        twist = jacobian @ qd
+        # Base → TCP frame, columns in the DOF order X, Y, Z, A, B, C (A, B, C about z, y, x).
         r6 = self._r6
-        r6[:3, :3] = r6[3:, 3:] = rotation
-        # Errors and velocities in the TCP frame, where the stiffness is diagonal (base → TCP: R6ᵀ).
-        error_base = self._error
-        error_base[:3] = ref_position - position
-        error_base[3:] = pin.log3(ref_rotation @ rotation.T)
+        r6[:3, :3] = rotation
+        r6[3:, 3:] = rotation[:, ::-1]
+        base = self._base            # rows: pose error and its rate, base frame
+        np.subtract(ref_position, position, out=base[0, :3])
+        base[0, 3:] = pin.log3(ref_rotation.dot(rotation.T))
         if cartesian is not None:
-            rate_base = np.concatenate([cartesian.linear_velocity, cartesian.angular_velocity]) - twist
+            base[1, :3] = cartesian.linear_velocity
+            base[1, 3:] = cartesian.angular_velocity
         elif reference.qd.any():
-            rate_base = model.jacobian(reference.q) @ reference.qd - twist
+            base[1] = model.jacobian(reference.q).dot(reference.qd)
         else:
-            rate_base = -twist
-        # TCP-frame components, rotational part reordered into the DOF order A, B, C (about z, y, x).
-        error = (error_base @ r6)[_DOF_ORDER]
-        error_rate = (rate_base @ r6)[_DOF_ORDER]
+            base[1] = 0.0
+        twist = jacobian.dot(qd)
+        base[1] -= twist
+        error, error_rate = base.dot(r6)
         if self._ticks_to_update <= 0:
             self._update_dynamics(q, jacobian, r6)
         self._ticks_to_update -= 1
-        deviation = -error   # where the TCP is relative to its set-point
-        force = self.stiffness * error + self._damping * error_rate + self.additional_force
+        force = self.stiffness * error
+        force += self._damping * error_rate
+        if self._additional:
+            force += self.additional_force
+        self._error = error
         if self.pattern_start is not None:
-            force = force + self.overlay_force(deviation)
+            force += self.overlay_force(-error)
         if self._limits_force and (np.abs(force) > self.max_force).any():
             over = np.abs(force) > self.max_force
             if self.stop_on_max_force:
                 self.violation = f"maximum control force exceeded on {_dofs(over)}"
             force = np.clip(force, -self.max_force, self.max_force)
-        self.last_force, self.last_deviation = force, deviation
+        self.last_force = force
         if self._limits_velocity:
-            velocity = np.abs((twist @ r6)[_DOF_ORDER])
+            velocity = np.abs(twist.dot(r6))
             if (velocity > self.max_velocity).any():
                 self.violation = f"maximum Cartesian velocity exceeded on {_dofs(velocity > self.max_velocity)}"
-        if self._limits_deviation and (np.abs(deviation) > self.max_deviation).any():
-            self.violation = f"maximum path deviation exceeded on {_dofs(np.abs(deviation) > self.max_deviation)}"
-        null_torque = self.null_stiffness * (reference.q - q) - self._null_damping * qd
+        if self._limits_deviation and (np.abs(error) > self.max_deviation).any():
+            self.violation = f"maximum path deviation exceeded on {_dofs(np.abs(error) > self.max_deviation)}"
+        null = self._null_state
+        np.subtract(reference.q, q, out=null[:7])
+        null[7:] = qd
         # The arm's own dynamics along the reference (M·q̈_ref + C·q̇ + g) are fed forward, so the
         # spring only answers external forces and tracking error.
-        return ((r6 @ force[_DOF_ORDER]) @ jacobian + model.rnea(q, qd, reference.qdd)
-                + self._projector @ null_torque)
+        torque = r6.dot(force).dot(jacobian)
+        torque += model.rnea(q, qd, reference.qdd)
+        torque += self._null_map.dot(null)
+        return torque
+
+    @property
+    def last_deviation(self) -> np.ndarray:
+        """Where the TCP is relative to its set-point in the last tick (TCP frame, DOF order)."""
+        return -self._error
 
     def _update_dynamics(self, q, jacobian, r6) -> None:
         """Operational-space inertia, damping and null-space projector. They change with the pose
         only, slowly next to the 1 ms tick, so they are refreshed every MODEL_UPDATE_TICKS (two
         7×7 and 6×6 inversions would otherwise dominate the control cycle)."""
-        mass = self.model.mass_matrix(q)
-        mass_inv = np.linalg.inv(mass)
-        jm = jacobian @ mass_inv
-        lam = np.linalg.inv(jm @ jacobian.T + 1e-9 * np.eye(6))     # base frame
-        lam_tcp = np.sum(r6 * (lam @ r6), axis=0)[_DOF_ORDER]        # diag(R6ᵀ Λ R6), DOF order
+        mass_inv = self.model.mass_matrix_inverse(q)
+        jm = jacobian.dot(mass_inv)
+        lam = np.linalg.inv(jm.dot(jacobian.T) + _LAMBDA_REGULARISATION)   # base frame
+        lam_tcp = (r6 * lam.dot(r6)).sum(axis=0)                          # diag(R6ᵀ Λ R6), DOF order
         self._damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * np.maximum(lam_tcp, 0.0))
-        self._null_damping = 2.0 * self.null_damping_ratio * np.sqrt(self.null_stiffness * np.diagonal(mass))
-        self._projector = np.eye(7) - jacobian.T @ lam @ jm
+        null_damping = 2.0 * self.null_damping_ratio * np.sqrt(self.null_stiffness * self.model.mass_diagonal(q))
+        projector = _EYE7 - jacobian.T.dot(lam).dot(jm)
+        # τ_null = P·(K_n·(q_ref − q) − D_n·q̇) as one product with the stacked (q_ref − q, q̇).
+        np.multiply(projector, self.null_stiffness, out=self._null_map[:, :7])
+        np.multiply(projector, -null_damping, out=self._null_map[:, 7:])
         self._ticks_to_update = MODEL_UPDATE_TICKS
 
 
 _ZERO6 = np.zeros(6)
+_EYE7 = np.eye(7)
+_LAMBDA_REGULARISATION = 1e-9 * np.eye(6)   # keeps Λ = (J M⁻¹ Jᵀ)⁻¹ finite at a singularity
 # TCP-frame (x, y, z, ωx, ωy, ωz) ↔ KUKA DOF order (X, Y, Z, A, B, C), A/B/C about z/y/x; its own inverse.
 _DOF_ORDER = np.array([0, 1, 2, 5, 4, 3])
 

@@ -292,13 +292,20 @@ class World:
             if not self._pushes and self._quiet:
                 return          # nothing touches the arm and the estimate has decayed to zero
             self._qfrc_contact[:] = 0.0
+        elif d.ne + d.nf + d.nl == 0:
+            self._qfrc_contact[:] = d.qfrc_constraint   # = Jᵀ·efc_force, every row a contact
         else:
             # Constraint rows come ordered equality, friction loss, limits, contacts.
             force = d.efc_force.copy()
             force[:d.ne + d.nf + d.nl] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
-        raw = (self._qfrc_contact + self._qfrc_push)[self._dof]
-        self._tau_ext += self._filter_gain * (raw - self._tau_ext)
+        raw = self._qfrc_contact[self._dof]
+        if self._pushes_applied:
+            raw = raw + self._qfrc_push[self._dof]
+        if self._filter_gain == 1.0:
+            self._tau_ext[:] = raw
+        else:
+            self._tau_ext += self._filter_gain * (raw - self._tau_ext)
         # A filtered estimate decays forever; below 1e-12 Nm it is zero, and the quiet case is cheap.
         self._quiet = d.ncon == 0 and not self._pushes and not (np.abs(self._tau_ext) > 1e-12).any()
         if self._quiet:

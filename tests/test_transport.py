@@ -56,7 +56,7 @@ def test_replies_in_one_byte_pieces_still_work(wire, double):
         state = client.state(refresh=False)
         assert state.joint_position == pytest.approx(np.array(JOINTS) * (i + 1) / 3, abs=1e-6)
         assert state.tcp_position == pytest.approx([0.65, 0.0, 0.2])
-    assert peer.replies == 3
+    assert peer.wait_for_replies(3) and peer.replies == 3
 
 
 def test_a_delayed_reply_is_waited_for(wire):

@@ -242,6 +242,13 @@ class WirePeer:
             return self._changed.wait_for(
                 lambda: len(self.commands) >= count or self.finished.is_set(), timeout) and len(self.commands) >= count
 
+    def wait_for_replies(self, count: int, timeout: float = 5.0) -> bool:
+        """Block until ``count`` replies are sent. The client can hold a reply's last byte before
+        the peer thread has counted it, so a count read right after a request may be one short."""
+        with self._changed:
+            return self._changed.wait_for(
+                lambda: self.replies >= count or self.finished.is_set(), timeout) and self.replies >= count
+
     def codes(self) -> List[int]:
         return [int(c[0]) for c in self.commands]
 

@@ -64,6 +64,7 @@ class RobotModel:
         self.joint_names = tuple(model.names[1:])
         self.q_min = model.lowerPositionLimit.copy()
         self.q_max = model.upperPositionLimit.copy()
+        self._q_min_list, self._q_max_list = self.q_min.tolist(), self.q_max.tolist()
         self.v_max = model.velocityLimit.copy()
         self.tau_max = model.effortLimit.copy()
         self.a_max = np.array(_A_MAX[robot], dtype=float)
@@ -114,13 +115,23 @@ class RobotModel:
     def tcp_pose(self, q):
         return self._frame_pose(q, self._tcp)
 
+    def tcp_pose_and_jacobian(self, q):
+        """(position, rotation, jacobian) of the TCP at q from one forward-kinematics pass."""
+        model, data = self.pin_model, self._data
+        pin.computeJointJacobians(model, data, q)
+        oMf = pin.updateFramePlacement(model, data, self._tcp)
+        jacobian = pin.getFrameJacobian(model, data, self._tcp, pin.LOCAL_WORLD_ALIGNED)
+        return oMf.translation.copy(), oMf.rotation.copy(), jacobian
+
     def jacobian(self, q) -> np.ndarray:
         """(6, 7) Jacobian of the TCP origin, LOCAL_WORLD_ALIGNED."""
         return pin.computeFrameJacobian(self.pin_model, self._data, q, self._tcp, pin.LOCAL_WORLD_ALIGNED)
 
     def within_limits(self, q) -> bool:
-        q = np.asarray(q)
-        return bool(np.all(q >= self.q_min) and np.all(q <= self.q_max))
+        # Python floats: asked by the servo's IK every few ticks, on 7 values.
+        values = np.asarray(q, dtype=np.float64).reshape(-1).tolist()
+        return len(values) == len(self._q_min_list) and all(
+            low <= x <= high for low, x, high in zip(self._q_min_list, values, self._q_max_list))
 
     # ---------------------------------------------------------------- dynamics
     def gravity(self, q) -> np.ndarray:
@@ -131,6 +142,14 @@ class RobotModel:
         if self._crba_fills_lower:
             return M.copy()
         return np.triu(M) + np.triu(M, 1).T
+
+    def mass_diagonal(self, q) -> np.ndarray:
+        return pin.crba(self.pin_model, self._data, q).diagonal().copy()
+
+    def mass_matrix_inverse(self, q) -> np.ndarray:
+        """M(q)⁻¹ from Pinocchio's O(n) algorithm (no factorisation of M)."""
+        inverse = pin.computeMinverse(self.pin_model, self._data, q)
+        return np.triu(inverse) + np.triu(inverse, 1).T   # Pinocchio fills the upper triangle
 
     def rnea(self, q, v, a) -> np.ndarray:
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
@@ -157,8 +176,8 @@ class RobotModel:
             error = pin.updateFramePlacement(model, data, tcp).actInv(target)
             twist = pin.log6(error).vector
             # |translation of T_cur⁻¹ T_target| is the position error, |ω| the rotation angle.
-            ep2 = float(np.dot(error.translation, error.translation))
-            er2 = float(np.dot(twist[3:], twist[3:]))
+            translation, rotation = error.translation, twist[3:]
+            ep2, er2 = float(translation.dot(translation)), float(rotation.dot(rotation))
             if ep2 <= tol_p2 and er2 <= tol_r2:
                 self.last_ik_iterations = it
                 return q
@@ -168,8 +187,8 @@ class RobotModel:
             # Error-proportional damping (Levenberg-Marquardt after Sugihara 2011) plus a small
             # floor that bounds steps near singularities.
             damping = 1e-10 + 0.1 * (ep2 + er2)
-            dq = J.T @ np.linalg.solve(J @ J.T + damping * self._eye6, twist)
-            step = np.abs(dq).max()
+            dq = J.T.dot(np.linalg.solve(J.dot(J.T) + damping * self._eye6, twist))
+            step = max(map(abs, dq.tolist()))
             if step > _MAX_IK_STEP:  # keep the linearisation valid far from the goal
                 dq *= _MAX_IK_STEP / step
             q += dq

@@ -85,8 +85,8 @@ class _SampledJointTrajectory:
     def sample(self, t: float) -> JointReference:
         if t >= self.duration:
             return self._final
-        q, qd, qdd = np.array(self._trajectory.at_time(max(t, 0.0)))   # one conversion for the three
-        return JointReference(q, qd, qdd)
+        q, qd, qdd = self._trajectory.at_time(max(t, 0.0))
+        return JointReference(np.array(q), np.array(qd), np.array(qdd))
 
 
 class JointPtp(_SampledJointTrajectory):

@@ -1,10 +1,11 @@
-"""Rotation vectors and their rates (SO(3) exp/log with the left Jacobian), numpy only."""
+"""Rotation vectors and their rates (SO(3) exp/log with the left Jacobian)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from libiiwa.transforms import matrix_to_quaternion
 
@@ -22,25 +23,7 @@ def _rotation_vector(r: np.ndarray) -> np.ndarray:
     return (2.0 * math.atan2(s, w) / s) * np.array([x, y, z])
 
 
-def _exp_with_rate(x: float, y: float, z: float, xd: float, yd: float, zd: float):
-    """exp(r) and the spatial angular velocity J_l(r)·ṙ for r = (x, y, z), in scalar arithmetic:
-    per servo tick this is 10× cheaper than the same with 3-element numpy arrays."""
-    angle2 = x * x + y * y + z * z
-    angle = math.sqrt(angle2)
-    if angle < 1e-6:  # series to second order
-        a, b, c = 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0, 1.0 / 6.0
-    else:
-        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
-        c = (angle - math.sin(angle)) / (angle2 * angle)
-    # R = I + a·[r]× + b·[r]×², with [r]×² = r rᵀ − |r|² I
-    rotation = np.array([
-        [1.0 + b * (x * x - angle2), b * x * y - a * z, b * x * z + a * y],
-        [b * x * y + a * z, 1.0 + b * (y * y - angle2), b * y * z - a * x],
-        [b * x * z - a * y, b * y * z + a * x, 1.0 + b * (z * z - angle2)]])
-    # ω = ṙ + b·(r × ṙ) + c·(r × (r × ṙ)), r × (r × ṙ) = r (r·ṙ) − |r|² ṙ
-    cx, cy, cz = y * zd - z * yd, z * xd - x * zd, x * yd - y * xd
-    dot = x * xd + y * yd + z * zd
-    omega = np.array([xd + b * cx + c * (x * dot - angle2 * xd),
-                      yd + b * cy + c * (y * dot - angle2 * yd),
-                      zd + b * cz + c * (z * dot - angle2 * zd)])
-    return rotation, omega
+def _exp_with_rate(r: np.ndarray, r_rate: np.ndarray):
+    """exp(r) and the spatial angular velocity J_l(r)·ṙ, with J_l(r) = J_r(r)ᵀ (Pinocchio's exp3 and
+    Jexp3 are exact near 0 and cost a fraction of the same in numpy per servo tick)."""
+    return pin.exp3(r), pin.Jexp3(r).T.dot(r_rate)

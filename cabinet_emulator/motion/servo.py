@@ -110,9 +110,9 @@ class CartesianServo:
         return r
 
     def _reference(self, x, xd) -> CartesianReference:
-        rotation, angular_velocity = _exp_with_rate(x[3], x[4], x[5], xd[3], xd[4], xd[5])
-        return CartesianReference(np.array(x[:3]), rotation @ self.start_rotation,
-                                  np.array(xd[:3]), angular_velocity)
+        x, xd = np.array(x), np.array(xd)
+        rotation, angular_velocity = _exp_with_rate(x[3:], xd[3:])
+        return CartesianReference(x[:3], rotation.dot(self.start_rotation), xd[:3], angular_velocity)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:

@@ -16,9 +16,12 @@ from .rotation import _rotation_vector
 from .cartesian import _PathMotion
 
 
+_EYE6 = np.eye(6)
+
+
 def _damped_pinv_solve(jacobian: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
     # q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ x: least-norm joint rate, bounded near singularities.
-    return jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(6), twist)
+    return jacobian.T.dot(np.linalg.solve(jacobian.dot(jacobian.T) + damping**2 * _EYE6, twist))
 
 
 class CartesianToJoint:
