@@ -66,12 +66,14 @@ class JointImpedanceController(Controller):
         self.model = model
         self.stiffness = np.array(stiffness, dtype=np.float64)
         self.damping_ratio = np.array(damping_ratio, dtype=np.float64)
+        self._damping_factor = 4.0 * self.damping_ratio**2 * self.stiffness   # D² = 4ζ²·K·M_ii
 
     def torque(self, reference, q, qd):
-        inertia = np.diagonal(self.model.mass_matrix(q))
-        damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * inertia)
-        return (self.model.rnea(q, qd, reference.qdd) + self.stiffness * (reference.q - q)
-                + damping * (reference.qd - qd))
+        damping = np.sqrt(self._damping_factor * self.model.mass_diagonal(q))
+        torque = self.model.rnea(q, qd, reference.qdd)
+        torque += self.stiffness * (reference.q - q)
+        torque += damping * (reference.qd - qd)
+        return torque
 
 
 # How often the Cartesian controller refreshes its pose-dependent dynamics (Λ, damping, projector).

@@ -33,7 +33,10 @@ class ForcePattern:
         self.total_time = float(s.total_time)
         self.rise_time, self.hold_time, self.fall_time = float(s.rise_time), float(s.hold_time), float(s.fall_time)
         self.oscillates = bool(np.any(self.amplitude > 0))
-        self._active = [int(i) for i in np.flatnonzero(self.amplitude > 0)]
+        # The driven DOFs with their (amplitude, ω, phase) as Python floats: force() runs every tick
+        # and a pattern drives one or two DOFs, where scalar math beats numpy.
+        self._active = [(int(i), float(self.amplitude[i]), float(self.omega[i]), float(self.phase[i]))
+                        for i in np.flatnonzero(self.amplitude > 0)]
         self.silent = not self.oscillates and not np.any(self.bias != 0)
 
     def envelope(self, t: float) -> float:
@@ -58,6 +61,6 @@ class ForcePattern:
         force = self.bias.copy()
         if self.oscillates:
             e = self.envelope(t)
-            for i in self._active:     # a pattern drives one or two DOFs: scalar math is cheaper
-                force[i] += e * self.amplitude[i] * math.sin(self.omega[i] * t + self.phase[i])
+            for i, amplitude, omega, phase in self._active:
+                force[i] += e * amplitude * math.sin(omega * t + phase)
         return np.minimum(np.maximum(force, -self.force_limit), self.force_limit)

@@ -65,6 +65,7 @@ class RobotModel:
         self.q_min = model.lowerPositionLimit.copy()
         self.q_max = model.upperPositionLimit.copy()
         self._q_min_list, self._q_max_list = self.q_min.tolist(), self.q_max.tolist()
+        self._lower = np.tril_indices(model.nv, -1)
         self.v_max = model.velocityLimit.copy()
         self.tau_max = model.effortLimit.copy()
         self.a_max = np.array(_A_MAX[robot], dtype=float)
@@ -138,18 +139,19 @@ class RobotModel:
         return pin.computeGeneralizedGravity(self.pin_model, self._data, q).copy()
 
     def mass_matrix(self, q) -> np.ndarray:
-        M = pin.crba(self.pin_model, self._data, q)
-        if self._crba_fills_lower:
-            return M.copy()
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.pin_model, self._data, q).copy()
+        if not self._crba_fills_lower:
+            M[self._lower] = M.T[self._lower]
+        return M
 
     def mass_diagonal(self, q) -> np.ndarray:
         return pin.crba(self.pin_model, self._data, q).diagonal().copy()
 
     def mass_matrix_inverse(self, q) -> np.ndarray:
         """M(q)⁻¹ from Pinocchio's O(n) algorithm (no factorisation of M)."""
-        inverse = pin.computeMinverse(self.pin_model, self._data, q)
-        return np.triu(inverse) + np.triu(inverse, 1).T   # Pinocchio fills the upper triangle
+        inverse = pin.computeMinverse(self.pin_model, self._data, q).copy()
+        inverse[self._lower] = inverse.T[self._lower]   # Pinocchio fills the upper triangle only
+        return inverse
 
     def rnea(self, q, v, a) -> np.ndarray:
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
