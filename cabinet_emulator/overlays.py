@@ -33,10 +33,12 @@ class ForcePattern:
         self.total_time = float(s.total_time)
         self.rise_time, self.hold_time, self.fall_time = float(s.rise_time), float(s.hold_time), float(s.fall_time)
         self.oscillates = bool(np.any(self.amplitude > 0))
-        # The driven DOFs with their (amplitude, ω, phase) as Python floats: force() runs every tick
-        # and a pattern drives one or two DOFs, where scalar math beats numpy.
-        self._active = [(int(i), float(self.amplitude[i]), float(self.omega[i]), float(self.phase[i]))
-                        for i in np.flatnonzero(self.amplitude > 0)]
+        # Python floats: force() runs every tick and a pattern drives one or two DOFs, where scalar
+        # math beats numpy. The bias is constant, so it is clamped once.
+        self._active = [(int(i), float(self.amplitude[i]), float(self.omega[i]), float(self.phase[i]),
+                         float(self.force_limit[i])) for i in np.flatnonzero(self.amplitude > 0)]
+        self._bias = self.bias.tolist()
+        self._clamped_bias = np.minimum(np.maximum(self.bias, -self.force_limit), self.force_limit)
         self.silent = not self.oscillates and not np.any(self.bias != 0)
 
     def envelope(self, t: float) -> float:
@@ -58,9 +60,11 @@ class ForcePattern:
     def force(self, t: float) -> np.ndarray:
         if self.silent or t < 0 or t >= self.total_time:
             return np.zeros(6)
-        force = self.bias.copy()
-        if self.oscillates:
-            e = self.envelope(t)
-            for i, amplitude, omega, phase in self._active:
-                force[i] += e * amplitude * math.sin(omega * t + phase)
-        return np.minimum(np.maximum(force, -self.force_limit), self.force_limit)
+        if not self.oscillates:
+            return self._clamped_bias.copy()
+        force = self._clamped_bias.tolist()
+        e = self.envelope(t)
+        for i, amplitude, omega, phase, limit in self._active:
+            value = self._bias[i] + e * amplitude * math.sin(omega * t + phase)
+            force[i] = min(max(value, -limit), limit)
+        return np.array(force)

@@ -305,9 +305,11 @@ class World:
         if self._filter_gain == 1.0:
             self._tau_ext[:] = raw
         else:
-            self._tau_ext += self._filter_gain * (raw - self._tau_ext)
+            change = raw - self._tau_ext
+            change *= self._filter_gain
+            self._tau_ext += change
         # A filtered estimate decays forever; below 1e-12 Nm it is zero, and the quiet case is cheap.
-        self._quiet = d.ncon == 0 and not self._pushes and not (np.abs(self._tau_ext) > 1e-12).any()
+        self._quiet = d.ncon == 0 and not self._pushes and max(map(abs, self._tau_ext.tolist())) <= 1e-12
         if self._quiet:
             self._tau_ext[:] = 0.0
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Dict
 
 import numpy as np
@@ -13,17 +14,14 @@ from .transforms import abc_to_matrix, abc_to_quaternion
 __all__ = ["RobotState"]
 
 
-def _frozen(values) -> np.ndarray:
-    array = np.array(values, dtype=np.float64)
-    array.setflags(write=False)
-    return array
+_ERRORS = {int(error): error for error in Error}
 
 
 def _error(code: float) -> Error | int:
-    try:
-        return Error(int(round(code)))
-    except (ValueError, OverflowError):  # not a documented code (or NaN): keep what was sent
-        return int(round(code)) if np.isfinite(code) else 0
+    if not math.isfinite(code):
+        return 0
+    code = int(round(code))
+    return _ERRORS.get(code, code)   # not a documented code: keep what was sent
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -58,23 +56,30 @@ class RobotState:
 
     @classmethod
     def from_frame(cls, frame) -> "RobotState":
-        values = np.asarray(frame, dtype=np.float64)
+        # One private copy of the frame; the vectors are read-only views of it (a poll decodes a
+        # state, so this is on every round trip's path).
+        values = np.array(frame, dtype=np.float64)
         if values.shape != (STATE_LENGTH,):
             raise ValueError(f"a state frame has {STATE_LENGTH} values, got shape {values.shape}")
+        tcp_position = values[StateIndex.CARTESIAN_POSITION] / 1000.0
+        values.setflags(write=False)
+        tcp_position.setflags(write=False)
         i = StateIndex
+        status, last_error, fired, ready, active = values[[i.STATUS, i.LAST_ERROR, i.HAS_FIRED_CONDITION,
+                                                           i.IS_READY_TO_MOVE, i.HAS_ACTIVE_MOTION]].tolist()
         return cls(
-            command_status=bool(round(values[i.STATUS]) > 0) if np.isfinite(values[i.STATUS]) else False,
-            joint_position=_frozen(values[i.JOINT_POSITION]),
-            joint_velocity=_frozen(values[i.JOINT_VELOCITY]),
-            external_torque=_frozen(values[i.JOINT_TORQUE]),
-            tcp_position=_frozen(values[i.CARTESIAN_POSITION] / 1000.0),
-            tcp_orientation=_frozen(values[i.CARTESIAN_ORIENTATION]),
-            flange_force=_frozen(values[i.CARTESIAN_FORCE]),
-            flange_torque=_frozen(values[i.CARTESIAN_TORQUE]),
-            last_error=_error(values[i.LAST_ERROR]),
-            has_fired_condition=bool(values[i.HAS_FIRED_CONDITION] > 0.5),
-            is_ready_to_move=bool(values[i.IS_READY_TO_MOVE] > 0.5),
-            has_active_motion=bool(values[i.HAS_ACTIVE_MOTION] > 0.5),
+            command_status=math.isfinite(status) and round(status) > 0,
+            joint_position=values[i.JOINT_POSITION],
+            joint_velocity=values[i.JOINT_VELOCITY],
+            external_torque=values[i.JOINT_TORQUE],
+            tcp_position=tcp_position,
+            tcp_orientation=values[i.CARTESIAN_ORIENTATION],
+            flange_force=values[i.CARTESIAN_FORCE],
+            flange_torque=values[i.CARTESIAN_TORQUE],
+            last_error=_error(last_error),
+            has_fired_condition=fired > 0.5,
+            is_ready_to_move=ready > 0.5,
+            has_active_motion=active > 0.5,
         )
 
     def to_frame(self) -> np.ndarray:
