@@ -4,10 +4,11 @@
     python benchmarks/run.py --quick    # shorter runs
 
 1. Poll round trip: LibIiwa → daemon (another process, realtime physics running), beside a bare
-   loopback echo of the same frame sizes (the floor).
+   loopback echo of the same frame sizes (the floor), in alternating blocks.
 2. Servo streaming: a 1 kHz loop of joint targets in the servo interface against the daemon.
-3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control and
-   Cartesian impedance with the peg in the slot.
+3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control (2.5 s
+   segments, and back to back) and Cartesian impedance with the peg in the slot; five rounds each,
+   median and range.
 4. Start-up and footprint: client import time, daemon ready-to-accept time, daemon RSS.
 """
 
@@ -59,53 +60,63 @@ def daemon(*extra):
             process.kill()
 
 
-def echo_floor(count: int, command_size: int = 32, state_size: int = 152):
-    """Round trips of a bare Python loopback echo: request of command_size, reply of state_size."""
-    server = socket.socket()
-    server.bind(("127.0.0.1", 0))
-    server.listen(1)
-    reply = bytes(state_size)
+class EchoFloor:
+    """A bare Python loopback echo: request of command_size, reply of state_size (the floor)."""
 
-    def serve():
-        conn, _ = server.accept()
+    def __init__(self, command_size: int = 32, state_size: int = 152) -> None:
+        self.command_size, self.state_size = command_size, state_size
+        self._server = socket.socket()
+        self._server.bind(("127.0.0.1", 0))
+        self._server.listen(1)
+        threading.Thread(target=self._serve, daemon=True).start()
+        self._client = socket.create_connection(self._server.getsockname())
+        self._client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def _serve(self) -> None:
+        conn, _ = self._server.accept()
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        reply = bytes(self.state_size)
         try:
             while True:
-                read_exactly(conn, command_size)
+                read_exactly(conn, self.command_size)
                 conn.sendall(reply)
         except Exception:
             conn.close()
 
-    thread = threading.Thread(target=serve, daemon=True)
-    thread.start()
-    client = socket.create_connection(server.getsockname())
-    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    request = bytes(command_size)
-    times = []
-    for _ in range(count):
-        start = time.perf_counter()
-        client.sendall(request)
-        read_exactly(client, state_size)
-        times.append(time.perf_counter() - start)
-    client.close()
-    server.close()
-    return times
+    def round_trips(self, count: int) -> list:
+        request, times = bytes(self.command_size), []
+        for _ in range(count):
+            start = time.perf_counter()
+            self._client.sendall(request)
+            read_exactly(self._client, self.state_size)
+            times.append(time.perf_counter() - start)
+        return times
+
+    def close(self) -> None:
+        self._client.close()
+        self._server.close()
 
 
-def bench_poll(count: int):
+def bench_poll(count: int, block: int = 500):
+    """Polls and floor round trips in alternating blocks, so both see the same machine (a shared
+    VM's speed drifts by tens of percent within a minute)."""
+    floor = EchoFloor()
+    times, floor_times, polling = [], [], 0.0
     with daemon("--clock", "realtime") as (_, host, port, _ready):
         with LibIiwa.connect(host, port, timeout=5) as iiwa:
             for _ in range(200):
                 iiwa.state()
-            times = []
-            begin = time.perf_counter()
-            for _ in range(count):
-                start = time.perf_counter()
-                iiwa.state()
-                times.append(time.perf_counter() - start)
-            rate = count / (time.perf_counter() - begin)
-    floor = echo_floor(count)
-    return percentiles(times), rate, percentiles(floor)
+            floor.round_trips(200)
+            while len(times) < count:
+                begin = time.perf_counter()
+                for _ in range(block):
+                    start = time.perf_counter()
+                    iiwa.state()
+                    times.append(time.perf_counter() - start)
+                polling += time.perf_counter() - begin
+                floor_times += floor.round_trips(block)
+    floor.close()
+    return percentiles(times), len(times) / polling, percentiles(floor_times)
 
 
 def bench_servo(seconds: float):
@@ -133,22 +144,43 @@ def bench_servo(seconds: float):
     return cycles / elapsed, late / cycles
 
 
-def bench_simulation(seconds: float):
+def _ptp_segments(seconds: float) -> float:
     from cabinet_emulator.cabinet import Cabinet
-    from cabinet_emulator.scenes import peg_tool
     from libiiwa.protocol import Command, command_frame
 
-    results = {}
     cabinet = Cabinet(clock="manual")
-    start = time.perf_counter()
-    simulated = 0.0
     targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
+    start, simulated = time.perf_counter(), 0.0
     while simulated < seconds:
         for target in targets:
             cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
             cabinet.advance(2.5)
             simulated += 2.5
-    results["ptp_position"] = simulated / (time.perf_counter() - start)
+    return simulated / (time.perf_counter() - start)
+
+
+def _ptp_back_to_back(seconds: float) -> float:
+    # The same PTPs, each commanded when the last one ends: every tick is in motion (in the
+    # segments above, 0.74 s of each 2.5 s is, and the arm holds still for the rest).
+    from cabinet_emulator.cabinet import Cabinet
+    from libiiwa.protocol import Command, command_frame
+
+    cabinet = Cabinet(clock="manual")
+    targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
+    start, simulated = time.perf_counter(), 0.0
+    while simulated < seconds:
+        for target in targets:
+            cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
+            duration = cabinet.arm.motion_duration
+            cabinet.advance(duration)
+            simulated += duration
+    return simulated / (time.perf_counter() - start)
+
+
+def _slot_servo(seconds: float) -> float:
+    from cabinet_emulator.cabinet import Cabinet
+    from cabinet_emulator.scenes import peg_tool
+    from libiiwa.protocol import Command, command_frame
 
     cabinet = Cabinet(clock="manual", scene="slot", tools=[("peg", peg_tool())])
     for frame in (command_frame(Command.SET_TOOL, 0),
@@ -158,16 +190,27 @@ def bench_simulation(seconds: float):
                   command_frame(Command.SET_MOTION_TYPE, MotionType.LIN)):
         cabinet.handle(frame)
     rng = np.random.default_rng(0)
-    start = time.perf_counter()
-    simulated = 0.0
+    start, simulated = time.perf_counter(), 0.0
     while simulated < seconds:
         tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
         step = [rng.uniform(-10, 10), 10.0, rng.uniform(-10, 10)]
         cabinet.handle(command_frame(Command.CARTESIAN_POSE, *(tcp + step), math.nan, math.nan, math.nan))
         cabinet.advance(1 / 15)
         simulated += 1 / 15
-    results["slot_cartesian_impedance"] = simulated / (time.perf_counter() - start)
-    return results
+    return simulated / (time.perf_counter() - start)
+
+
+SIMULATIONS = {"ptp_position": _ptp_segments, "ptp_position_moving": _ptp_back_to_back,
+               "slot_cartesian_impedance": _slot_servo}
+
+
+def bench_simulation(seconds: float, repeats: int = 5):
+    """Real-time factors, each measured `repeats` times round-robin: (median, lowest, highest)."""
+    samples = {name: [] for name in SIMULATIONS}
+    for _ in range(repeats):
+        for name, simulate in SIMULATIONS.items():
+            samples[name].append(simulate(seconds / repeats))
+    return {name: (float(np.median(values)), min(values), max(values)) for name, values in samples.items()}
 
 
 def bench_startup():
@@ -201,8 +244,14 @@ def main() -> None:
     rows.append(("servo streaming rate", f"{servo_rate:.0f} Hz", "loop target 1000 Hz", "target ≥ 990 Hz"))
     rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 1 %"))
     sim = bench_simulation(5.0 if args.quick else 20.0)
-    rows.append(("real-time factor, PTP, position", f"{sim['ptp_position']:.1f}×", "wall clock = 1×", "target ≥ 50×"))
-    rows.append(("real-time factor, slot, Cartesian imp.", f"{sim['slot_cartesian_impedance']:.1f}×",
+
+    def factor(name):
+        median, low, high = sim[name]
+        return f"{median:.1f}× ({low:.0f}–{high:.0f}×)"
+    rows.append(("real-time factor, PTP, position", factor("ptp_position"), "wall clock = 1×", "target ≥ 50×"))
+    rows.append(("real-time factor, PTP back to back", factor("ptp_position_moving"), "wall clock = 1×",
+                 "every tick in motion"))
+    rows.append(("real-time factor, slot, Cartesian imp.", factor("slot_cartesian_impedance"),
                  "wall clock = 1×", "target ≥ 20×"))
     import_time, bare, ready, rss = bench_startup()
     rows.append(("client import time", f"{import_time * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))

@@ -205,7 +205,8 @@ class World:
 
     def _bind_views(self) -> None:
         # The robot's rows of MuJoCo's state arrays, bound once: MjData keeps its buffers for its
-        # lifetime, and a bound view saves the per-tick indexing (the tick is Python, ~1 µs per op).
+        # lifetime, and a bound view saves the per-tick indexing (the tick is Python, where every
+        # numpy call costs a few tenths of a microsecond at these sizes).
         d = self.mj_data
         self._qpos_view = d.qpos[self._qadr]
         self._qvel_view = d.qvel[self._dof]
@@ -269,8 +270,8 @@ class World:
         mujoco.mj_step2(m, d)
         self._record_contact_torque()
         # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
-        # safety supervision stops the arm before this last resort is reached. Python floats: a
-        # 7-vector check is cheaper so than as three numpy calls.
+        # safety supervision stops the arm before this last resort is reached. (In Python floats:
+        # for 7 values that is cheaper than three numpy calls.)
         qvel = self._qvel_view
         if max(map(abs, qvel.tolist())) > self._slowest_limit:
             np.clip(qvel, -self._v_max, self._v_max, out=qvel)

@@ -11,6 +11,7 @@ Nothing negotiates the precision, so a mismatch shows up as a frame of the wrong
 from __future__ import annotations
 
 import enum
+import struct
 from typing import Iterable
 
 import numpy as np
@@ -182,13 +183,17 @@ class Codec:
     object, so the two sides cannot disagree on layout or byte order.
     """
 
-    __slots__ = ("double_precision", "_dtype", "command_size", "state_size")
+    __slots__ = ("double_precision", "_dtype", "command_size", "state_size", "_structs")
 
     def __init__(self, double_precision: bool = False) -> None:
         self.double_precision = bool(double_precision)
         self._dtype = np.dtype(">f8" if self.double_precision else ">f4")
         self.command_size = COMMAND_LENGTH * self._dtype.itemsize
         self.state_size = STATE_LENGTH * self._dtype.itemsize
+        # struct, not numpy, on the per-frame path: a frame is a few dozen values, and struct
+        # needs no floating-point error state (numpy's errstate costs more than the conversion).
+        letter = "d" if self.double_precision else "f"
+        self._structs = {length: struct.Struct(f">{length}{letter}") for length in (COMMAND_LENGTH, STATE_LENGTH)}
 
     def __repr__(self) -> str:
         return f"Codec(double_precision={self.double_precision})"
@@ -201,9 +206,12 @@ class Codec:
         array = np.asarray(values, dtype=np.float64).reshape(-1)
         if array.size != length:
             raise ValueError(f"a {kind} frame has {length} values, got {array.size}")
-        # float32 frames: out-of-range magnitudes become ±inf, as a float cast does in Java
-        with np.errstate(over="ignore"):
-            return array.astype(self._dtype).tobytes()
+        try:
+            return self._structs[length].pack(*array.tolist())
+        except OverflowError:
+            # float32 frames: out-of-range magnitudes become ±inf, as a float cast does in Java
+            with np.errstate(over="ignore"):
+                return array.astype(self._dtype).tobytes()
 
     def _decode(self, frame: bytes, length: int, kind: str) -> np.ndarray:
         expected = length * self._dtype.itemsize
@@ -212,8 +220,7 @@ class Codec:
             raise FrameSizeError(
                 f"a {precision} {kind} frame is {expected} bytes, got {len(frame)}"
                 " (are both sides set to the same precision?)")
-        with np.errstate(invalid="ignore"):   # signalling NaNs from a peer are still just NaN
-            return np.frombuffer(frame, dtype=self._dtype).astype(np.float64)
+        return np.array(self._structs[length].unpack(frame))   # signalling NaNs arrive as NaN
 
     def encode_command(self, values: Iterable[float]) -> bytes:
         return self._encode(values, COMMAND_LENGTH, "command")
