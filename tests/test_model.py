@@ -131,6 +131,25 @@ def test_dynamics_are_mutually_consistent():
         np.testing.assert_allclose(m.rnea(q, v, a), M @ a + m.nonlinear_effects(q, v), atol=1e-10)
 
 
+def test_the_controller_shortcuts_agree_with_the_plain_calls():
+    # One kinematics pass for pose and Jacobian, Pinocchio's O(n) M⁻¹, the mass diagonal: the
+    # Cartesian controller's per-tick forms of what tcp_pose, jacobian and mass_matrix give.
+    m = RobotModel()
+    m.set_tool(make_tool())
+    rng = np.random.default_rng(5)
+    for q in random_q(m, rng, 20):
+        position, rotation, jacobian = m.tcp_pose_and_jacobian(q)
+        p, R = m.tcp_pose(q)
+        np.testing.assert_allclose(position, p, atol=1e-15)
+        np.testing.assert_allclose(rotation, R, atol=1e-15)
+        np.testing.assert_allclose(jacobian, m.jacobian(q), atol=1e-14)
+        M = m.mass_matrix(q)
+        inverse = m.mass_matrix_inverse(q)
+        np.testing.assert_array_equal(inverse, inverse.T)
+        np.testing.assert_allclose(inverse @ M, np.eye(7), atol=1e-9)
+        np.testing.assert_array_equal(m.mass_diagonal(q), np.diag(M))
+
+
 def test_hot_calls_return_independent_arrays():
     m = RobotModel()
     g1 = m.gravity(np.zeros(7))
@@ -175,6 +194,9 @@ def test_within_limits():
     q = np.zeros(7)
     q[3] = m.q_max[3] + 1e-6
     assert not m.within_limits(q)
+    q[3] = np.nan
+    assert not m.within_limits(q)
+    assert not m.within_limits(np.zeros(6))   # a wrong length is not "within"
 
 
 def test_unknown_robot_is_refused():
