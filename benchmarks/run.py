@@ -144,7 +144,9 @@ def bench_servo(seconds: float):
     return cycles / elapsed, late / cycles
 
 
-def _ptp_segments(seconds: float) -> float:
+def _ptps(seconds: float, back_to_back: bool) -> float:
+    """Two PTPs in turn, each given 2.5 s (0.74 s of motion, then holding still) or, back to back,
+    commanded when the last one ends (every tick in motion)."""
     from cabinet_emulator.cabinet import Cabinet
     from libiiwa.protocol import Command, command_frame
 
@@ -154,26 +156,9 @@ def _ptp_segments(seconds: float) -> float:
     while simulated < seconds:
         for target in targets:
             cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
-            cabinet.advance(2.5)
-            simulated += 2.5
-    return simulated / (time.perf_counter() - start)
-
-
-def _ptp_back_to_back(seconds: float) -> float:
-    # The same PTPs, each commanded when the last one ends: every tick is in motion (in the
-    # segments above, 0.74 s of each 2.5 s is, and the arm holds still for the rest).
-    from cabinet_emulator.cabinet import Cabinet
-    from libiiwa.protocol import Command, command_frame
-
-    cabinet = Cabinet(clock="manual")
-    targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
-    start, simulated = time.perf_counter(), 0.0
-    while simulated < seconds:
-        for target in targets:
-            cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
-            duration = cabinet.arm.motion_duration
-            cabinet.advance(duration)
-            simulated += duration
+            segment = cabinet.arm.motion_duration if back_to_back else 2.5
+            cabinet.advance(segment)
+            simulated += segment
     return simulated / (time.perf_counter() - start)
 
 
@@ -200,7 +185,8 @@ def _slot_servo(seconds: float) -> float:
     return simulated / (time.perf_counter() - start)
 
 
-SIMULATIONS = {"ptp_position": _ptp_segments, "ptp_position_moving": _ptp_back_to_back,
+SIMULATIONS = {"ptp_position": lambda seconds: _ptps(seconds, back_to_back=False),
+               "ptp_position_moving": lambda seconds: _ptps(seconds, back_to_back=True),
                "slot_cartesian_impedance": _slot_servo}
 
 

@@ -236,18 +236,18 @@ class WirePeer:
 
     # -- observing and ending ---------------------------------------------------------------------
 
+    def _wait_until(self, reached: Callable[[], bool], timeout: float) -> bool:
+        with self._changed:
+            return self._changed.wait_for(lambda: reached() or self.finished.is_set(), timeout) and reached()
+
     def wait_for_commands(self, count: int, timeout: float = 5.0) -> bool:
         """Block until ``count`` command frames have arrived (False if the peer ended or timed out)."""
-        with self._changed:
-            return self._changed.wait_for(
-                lambda: len(self.commands) >= count or self.finished.is_set(), timeout) and len(self.commands) >= count
+        return self._wait_until(lambda: len(self.commands) >= count, timeout)
 
     def wait_for_replies(self, count: int, timeout: float = 5.0) -> bool:
         """Block until ``count`` replies are sent. The client can hold a reply's last byte before
         the peer thread has counted it, so a count read right after a request may be one short."""
-        with self._changed:
-            return self._changed.wait_for(
-                lambda: self.replies >= count or self.finished.is_set(), timeout) and self.replies >= count
+        return self._wait_until(lambda: self.replies >= count, timeout)
 
     def codes(self) -> List[int]:
         return [int(c[0]) for c in self.commands]
