@@ -5,7 +5,7 @@
 
 Wall-clock figures on a shared machine drift by tens of percent within minutes (benchmarks/README.md),
 which hides a 10 % change of the tick. Valgrind's callgrind counts the instructions a program
-executes, which repeats to within a few percent for the same code and inputs (the rest: memory
+executes, which repeats to within ≈ 10 % for the same code and inputs (the rest: memory
 layout and the garbage collector's timing). Each scenario runs twice under it, for
 one and for two simulated seconds after the same set-up; the difference over 1000 ticks is the cost
 of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchio and Ruckig.
