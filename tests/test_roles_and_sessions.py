@@ -21,7 +21,7 @@ import pytest
 from cabinet_emulator import Emulator
 from libiiwa import LibIiwa, LinkError
 from libiiwa.errors import CommandRejected
-from libiiwa.protocol import Command, Error, ExecutionType, MotionType
+from libiiwa.protocol import Command, ControlInterface, Error, ExecutionType, MotionType
 from original_style_workstation import OriginalStyleWorkstation
 from test_daemon import daemon  # noqa: F401  (the fixture)
 from wire_peer import free_port
@@ -265,6 +265,55 @@ def test_a_peer_vanishing_mid_asynchronous_motion_stops_the_arm():
         assert np.allclose(state.joint_position, stopped, atol=1e-4)
         emulator.advance(1.0)
         assert np.allclose(second.state().joint_position, stopped, atol=1e-4)   # at rest
+
+
+@pytest.mark.parametrize("space", ["joint", "cartesian"])
+def test_a_peer_vanishing_mid_servo_stream_stops_the_arm_and_drops_the_servo(space):
+    with Emulator() as emulator:
+        lost = watch_peer_lost(emulator)
+        first = emulator.client(timeout=5.0)
+        assert first.set_control_interface(ControlInterface.SERVO)
+        if space == "cartesian":
+            assert first.set_motion_type(MotionType.LIN)
+        start = first.state()
+        # Targets streamed every 10 ms, as a teleoperation loop would (1 rad/s on A1, or 0.2 m/s
+        # along Y), then one far ahead (+0.5 rad, or +10 cm) that the arm is on its way to.
+        def target(step):
+            if space == "joint":
+                return first.command_joint_position(start.joint_position + [step, 0, 0, 0, 0, 0, 0])
+            return first.command_cartesian_pose(start.tcp_position + [0.0, 0.2 * step, 0.0])
+        for k in range(1, 31):
+            assert target(0.01 * k)
+            emulator.advance(0.01)
+        assert target(0.8)
+        emulator.advance(0.05)
+        moving = first.state()
+        assert moving.has_active_motion and np.abs(moving.joint_velocity).max() > 0.05
+        first.shutdown()
+        assert lost.wait(5.0)
+
+        emulator.advance(2.0)
+        assert not emulator.arm.motion_active                 # the servo motion is gone, not holding on
+        stopped = emulator.arm.q.copy()
+        assert np.abs(emulator.arm.qd).max() < 1e-3
+        # Braked where it was, not gone on to the last target (0.8 rad / 16 cm from the start):
+        # measured 0.23 → 0.48 rad (braking from A1's full speed) and 3.7 → 5.4 cm.
+        if space == "joint":
+            travelled = stopped[0] - start.joint_position[0]
+            assert moving.joint_position[0] - start.joint_position[0] < travelled < 0.6
+        else:
+            travelled = emulator.model.tcp_pose(stopped)[0][1] - start.tcp_position[1]
+            assert moving.tcp_position[1] - start.tcp_position[1] < travelled < 0.12
+
+        second = served_client(emulator)
+        state = second.state()
+        assert not state.has_active_motion and state.last_error == Error.NO_ERROR
+        assert emulator.cabinet.settings.control_interface == ControlInterface.STANDARD   # dropped
+        assert np.allclose(state.joint_position, stopped, atol=1e-4)
+        assert second.command_joint_position(start.joint_position)   # a standard motion again
+        emulator.advance(3.0)
+        assert not second.state().has_active_motion
+        assert np.allclose(second.state().joint_position, start.joint_position, atol=1e-4)
 
 
 def test_a_peer_vanishing_mid_synchronous_motion_stops_the_arm_and_the_next_is_served():
