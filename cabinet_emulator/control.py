@@ -44,7 +44,7 @@ class PositionController(Controller):
         self.kd = 2.0 * bandwidth
 
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        # In place: the tick is Python, and each temporary array costs about a microsecond.
+        # In place: the tick is Python, where each temporary array costs a few tenths of a µs.
         acceleration = reference.q - q
         acceleration *= self.kp
         acceleration += reference.qdd
@@ -207,8 +207,8 @@ class CartesianImpedanceController(Controller):
 
     def _update_dynamics(self, q, jacobian, r6) -> None:
         """Operational-space inertia, damping and null-space projector. They change with the pose
-        only, slowly next to the 1 ms tick, so they are refreshed every MODEL_UPDATE_TICKS (two
-        7×7 and 6×6 inversions would otherwise dominate the control cycle)."""
+        only, slowly next to the 1 ms tick, so they are refreshed every MODEL_UPDATE_TICKS (M⁻¹, a
+        6×6 inversion and the projector would otherwise dominate the control cycle)."""
         mass_inv = self.model.mass_matrix_inverse(q)
         jm = jacobian.dot(mass_inv)
         lam = np.linalg.inv(jm.dot(jacobian.T) + _LAMBDA_REGULARISATION)   # base frame
@@ -225,8 +225,6 @@ class CartesianImpedanceController(Controller):
 _ZERO6 = np.zeros(6)
 _EYE7 = np.eye(7)
 _LAMBDA_REGULARISATION = 1e-9 * np.eye(6)   # keeps Λ = (J M⁻¹ Jᵀ)⁻¹ finite at a singularity
-# TCP-frame (x, y, z, ωx, ωy, ωz) ↔ KUKA DOF order (X, Y, Z, A, B, C), A/B/C about z/y/x; its own inverse.
-_DOF_ORDER = np.array([0, 1, 2, 5, 4, 3])
 
 
 def _dofs(mask) -> str:
