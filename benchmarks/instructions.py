@@ -14,7 +14,6 @@ of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchi
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import shutil
@@ -29,35 +28,20 @@ TICKS_PER_SECOND = 1000
 def scenario(name: str, seconds: int) -> float:
     """Run scenario ``name`` for ``seconds`` simulated seconds after its set-up (in this process);
     returns the simulated time it reached."""
-    sys.path.insert(0, ROOT)
     import numpy as np
-    from cabinet_emulator.cabinet import Cabinet
-    from cabinet_emulator.scenes import peg_tool
-    from libiiwa.protocol import Command, ControlInterface, ControlMode, MotionType, command_frame
+    from scenarios import ptp_cabinet, ptp_segment, slot_cabinet, slot_step
 
     if name == "ptp":       # PTPs in position control, each followed by holding still
-        cabinet = Cabinet(clock="manual")
-        targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
+        cabinet = ptp_cabinet()
         for i in range(seconds):
-            cabinet.handle(command_frame(Command.JOINT_POSITION, *targets[i % 2]))
-            cabinet.advance(1.0)
+            ptp_segment(cabinet, i, duration=1.0)
         return cabinet.world.time
-    elif name == "slot":    # Cartesian impedance servo pulling the peg along the slot at 15 Hz
-        cabinet = Cabinet(clock="manual", scene="slot", tools=[("peg", peg_tool())])
-        for frame in (command_frame(Command.SET_TOOL, 0),
-                      command_frame(Command.SET_CARTESIAN_STIFFNESS, 3500, 3500, 3500, 200, 200, 200, 100),
-                      command_frame(Command.SET_CONTROL_MODE, ControlMode.CARTESIAN_IMPEDANCE),
-                      command_frame(Command.SET_CONTROL_INTERFACE, ControlInterface.SERVO),
-                      command_frame(Command.SET_MOTION_TYPE, MotionType.LIN)):
-            cabinet.handle(frame)
-        rng = np.random.default_rng(0)
+    if name == "slot":      # Cartesian impedance servo pulling the peg along the slot at 15 Hz
+        cabinet, rng = slot_cabinet(), np.random.default_rng(0)
         for _ in range(seconds * 15):
-            tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
-            step = [rng.uniform(-10, 10), 10.0, rng.uniform(-10, 10)]
-            cabinet.handle(command_frame(Command.CARTESIAN_POSE, *(tcp + step), math.nan, math.nan, math.nan))
-            cabinet.advance(1 / 15)
+            slot_step(cabinet, rng)
         return cabinet.world.time
-    elif name == "study":   # one overlay-study run: rigid contact, Lissajous XZ, 10 ms force filter
+    if name == "study":   # one overlay-study run: rigid contact, Lissajous XZ, 10 ms force filter
         from examples.overlay_study.parameters import RunSpec
         from examples.overlay_study.run import Setup, run_one
         record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, 1),

@@ -31,7 +31,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from libiiwa import ControlInterface, ControlMode, LibIiwa, MotionType  # noqa: E402
+from libiiwa import ControlInterface, LibIiwa  # noqa: E402
 from libiiwa.link import read_exactly  # noqa: E402
 
 
@@ -147,41 +147,23 @@ def bench_servo(seconds: float):
 def _ptps(seconds: float, back_to_back: bool) -> float:
     """Two PTPs in turn, each given 2.5 s (0.74 s of motion, then holding still) or, back to back,
     commanded when the last one ends (every tick in motion)."""
-    from cabinet_emulator.cabinet import Cabinet
-    from libiiwa.protocol import Command, command_frame
+    from scenarios import ptp_cabinet, ptp_segment
 
-    cabinet = Cabinet(clock="manual")
-    targets = [np.radians([40, 50, -20, -60, 30, 70, 20]), cabinet.home]
-    start, simulated = time.perf_counter(), 0.0
+    cabinet = ptp_cabinet()
+    start, simulated, index = time.perf_counter(), 0.0, 0
     while simulated < seconds:
-        for target in targets:
-            cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
-            segment = cabinet.arm.motion_duration if back_to_back else 2.5
-            cabinet.advance(segment)
-            simulated += segment
+        simulated += ptp_segment(cabinet, index, None if back_to_back else 2.5)
+        index += 1
     return simulated / (time.perf_counter() - start)
 
 
 def _slot_servo(seconds: float) -> float:
-    from cabinet_emulator.cabinet import Cabinet
-    from cabinet_emulator.scenes import peg_tool
-    from libiiwa.protocol import Command, command_frame
+    from scenarios import slot_cabinet, slot_step
 
-    cabinet = Cabinet(clock="manual", scene="slot", tools=[("peg", peg_tool())])
-    for frame in (command_frame(Command.SET_TOOL, 0),
-                  command_frame(Command.SET_CARTESIAN_STIFFNESS, 3500, 3500, 3500, 200, 200, 200, 100),
-                  command_frame(Command.SET_CONTROL_MODE, ControlMode.CARTESIAN_IMPEDANCE),
-                  command_frame(Command.SET_CONTROL_INTERFACE, ControlInterface.SERVO),
-                  command_frame(Command.SET_MOTION_TYPE, MotionType.LIN)):
-        cabinet.handle(frame)
-    rng = np.random.default_rng(0)
+    cabinet, rng = slot_cabinet(), np.random.default_rng(0)
     start, simulated = time.perf_counter(), 0.0
     while simulated < seconds:
-        tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
-        step = [rng.uniform(-10, 10), 10.0, rng.uniform(-10, 10)]
-        cabinet.handle(command_frame(Command.CARTESIAN_POSE, *(tcp + step), math.nan, math.nan, math.nan))
-        cabinet.advance(1 / 15)
-        simulated += 1 / 15
+        simulated += slot_step(cabinet, rng)
     return simulated / (time.perf_counter() - start)
 
 

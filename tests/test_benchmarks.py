@@ -3,11 +3,13 @@ valgrind and minutes, so it is run by hand: python benchmarks/instructions.py)."
 
 import importlib.util
 import os
+import sys
 
 import pytest
 
-_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "instructions.py")
-_spec = importlib.util.spec_from_file_location("benchmark_instructions", _PATH)
+_BENCHMARKS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+sys.path.insert(0, _BENCHMARKS)   # as when the script runs: its folder first (for scenarios.py)
+_spec = importlib.util.spec_from_file_location("benchmark_instructions", os.path.join(_BENCHMARKS, "instructions.py"))
 instructions = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(instructions)
 
