@@ -258,13 +258,14 @@ class Arm:
         # tick's and the next's speed, and on how much faster than commanded a joint may be. Below
         # the lowest thresholds nothing needs a closer look (a planned motion lags by ~1e-4 rad/s).
         dt = self.dt
-        next_change = max(map(abs, qdd.tolist())) * dt
-        if max(map(abs, qd.tolist())) + next_change <= self._safe_speed_min:
+        speeds, accelerations = qd.tolist(), qdd.tolist()
+        next_change = max(map(abs, accelerations)) * dt
+        if max(map(abs, speeds)) + next_change <= self._safe_speed_min:
             return
         if max(map(abs, (qd - self.reference.qd).tolist())) + next_change <= self._speed_reserve_min:
             return
         for joint, (v, a, commanded, safe, reserve) in enumerate(zip(
-                qd.tolist(), qdd.tolist(), self.reference.qd.tolist(), self._safe_speed_list, self._speed_reserve_list)):
+                speeds, accelerations, self.reference.qd.tolist(), self._safe_speed_list, self._speed_reserve_list)):
             speed = max(abs(v), abs(v + a * dt))
             if speed > safe and speed > abs(commanded) + reserve:
                 self.safety_stop(f"safety stop: joint A{joint + 1} at {v:.3f} rad/s, "

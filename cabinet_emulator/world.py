@@ -209,8 +209,7 @@ class World:
         # numpy call costs a few tenths of a microsecond at these sizes).
         d = self.mj_data
         self._qpos_view = d.qpos[self._qadr]
-        self._qvel_view = d.qvel[self._dof]
-        self._qacc_view = d.qacc[self._dof]
+        self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
         self._ctrl_view = d.ctrl[self._act]
         self.velocity = d.qvel[self._dof]
         self.acceleration = d.qacc[self._dof]
@@ -231,12 +230,12 @@ class World:
 
     @property
     def qd(self) -> np.ndarray:
-        return self._qvel_view.copy()
+        return self.velocity.copy()
 
     @property
     def qdd(self) -> np.ndarray:
         """Joint acceleration of the last step (rad/s²)."""
-        return self._qacc_view.copy()
+        return self.acceleration.copy()
 
     @property
     def applied_torque(self) -> np.ndarray:
