@@ -29,6 +29,8 @@ from .transforms import abc_to_quaternion, quaternion_to_abc
 __all__ = ["LibIiwa", "utils"]
 
 NAN3 = [math.nan] * 3
+_POLL = command_frame(Command.EMPTY)   # built once: polls are the most frequent frame
+_POLL.setflags(write=False)
 
 
 class utils:
@@ -122,7 +124,7 @@ class LibIiwa:
                     raise LinkClosed("the client has been shut down")
                 reply = self._link.exchange(frame)
             self.last_round_trip = time.perf_counter() - start
-            self._state = RobotState.from_frame(reply)
+            self._state = RobotState._owning(reply)   # the decoded array is ours alone
             self._last_error = self._cabinet_error = self._state.last_error
             return self._state
 
@@ -154,7 +156,7 @@ class LibIiwa:
     def state(self, refresh: bool = True) -> RobotState:
         """The robot state; with refresh, polled from the cabinet now (a poll never raises for status 0)."""
         if refresh:
-            return self._exchange(command_frame(Command.EMPTY))
+            return self._exchange(_POLL)
         return self._state
 
     def get_state(self, refresh: bool = False) -> dict:

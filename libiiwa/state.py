@@ -56,18 +56,24 @@ class RobotState:
 
     @classmethod
     def from_frame(cls, frame) -> "RobotState":
-        # One private copy of the frame; the vectors are read-only views of it (a poll decodes a
-        # state, so this is on every round trip's path).
-        values = np.array(frame, dtype=np.float64)
+        values = np.array(frame, dtype=np.float64)   # a private copy: the state's arrays view it
         if values.shape != (STATE_LENGTH,):
             raise ValueError(f"a state frame has {STATE_LENGTH} values, got shape {values.shape}")
-        tcp_position = values[StateIndex.CARTESIAN_POSITION] / 1000.0
+        return cls._owning(values)
+
+    @classmethod
+    def _owning(cls, values: np.ndarray) -> "RobotState":
+        """The state of a float64 array of 38 values that nobody else holds; it becomes read-only.
+
+        A poll decodes a state on every round trip, so this skips the dataclass's checked
+        __init__ (twelve object.__setattr__ calls) and reads the scalars as Python floats."""
+        i = StateIndex
+        tcp_position = values[i.CARTESIAN_POSITION] / 1000.0
         values.setflags(write=False)
         tcp_position.setflags(write=False)
-        i = StateIndex
-        status, last_error, fired, ready, active = values[[i.STATUS, i.LAST_ERROR, i.HAS_FIRED_CONDITION,
-                                                           i.IS_READY_TO_MOVE, i.HAS_ACTIVE_MOTION]].tolist()
-        return cls(
+        status, last_error = values.item(i.STATUS), values.item(i.LAST_ERROR)
+        state = object.__new__(cls)
+        state.__dict__.update(
             command_status=math.isfinite(status) and round(status) > 0,
             joint_position=values[i.JOINT_POSITION],
             joint_velocity=values[i.JOINT_VELOCITY],
@@ -77,10 +83,11 @@ class RobotState:
             flange_force=values[i.CARTESIAN_FORCE],
             flange_torque=values[i.CARTESIAN_TORQUE],
             last_error=_error(last_error),
-            has_fired_condition=fired > 0.5,
-            is_ready_to_move=ready > 0.5,
-            has_active_motion=active > 0.5,
+            has_fired_condition=values.item(i.HAS_FIRED_CONDITION) > 0.5,
+            is_ready_to_move=values.item(i.IS_READY_TO_MOVE) > 0.5,
+            has_active_motion=values.item(i.HAS_ACTIVE_MOTION) > 0.5,
         )
+        return state
 
     def to_frame(self) -> np.ndarray:
         """The 38 wire values (mm for the TCP position) that decode to this state."""

@@ -389,6 +389,19 @@ def test_robot_state_frame_round_trip(values, error, flags):
     assert state.command_status is flags[0] and state.last_error == error
 
 
+def test_a_decoded_state_is_a_complete_frozen_value_that_shares_nothing_with_its_frame():
+    frame = np.arange(38.0)
+    state = RobotState.from_frame(frame)
+    assert set(vars(state)) == {field.name for field in dataclasses.fields(RobotState)}
+    assert dataclasses.replace(state, last_error=Error.VALUE_ERROR).joint_position.tolist() == list(range(1, 8))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.last_error = Error.NO_ERROR
+    with pytest.raises(ValueError, match="read-only"):
+        state.joint_position[0] = 5.0
+    frame[1] = 99.0                       # the caller's frame may be reused: the state kept its copy
+    assert state.joint_position[0] == 1.0 and state.tcp_position.tolist() == [0.022, 0.023, 0.024]
+
+
 def test_robot_state_refuses_a_wrong_size_frame():
     with pytest.raises(ValueError, match="38"):
         RobotState.from_frame(np.zeros(37))
