@@ -165,9 +165,11 @@ class CabinetServer:
         try:
             # Inside the try: stop() may close the socket before this thread first runs.
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            def gone():
+                return _peer_gone(sock)
             while self._running.is_set():
                 command = self.codec.decode_command(read_exactly(sock, size))
-                state = self.cabinet.handle(command, abort=lambda: _peer_gone(sock))
+                state = self.cabinet.handle(command, abort=gone)
                 sock.sendall(self.codec.encode_state(state))
                 self.frames += 1
         except LinkError as error:
