@@ -4,7 +4,8 @@
     python benchmarks/run.py --quick    # shorter runs
 
 1. Poll round trip: LibIiwa → daemon (another process, realtime physics running), beside a bare
-   loopback echo of the same frame sizes (the floor), in alternating blocks.
+   loopback echo of the same frame sizes in another process (the floor, benchmarks/echo.py), in
+   alternating blocks; pinned with the peers on another core, and all on one core.
 2. Servo streaming: a 1 kHz loop of joint targets in the servo interface against the daemon.
 3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control (2.5 s
    segments, and back to back) and Cartesian impedance with the peg in the slot; five rounds each,
@@ -22,7 +23,6 @@ import re
 import socket
 import subprocess
 import sys
-import threading
 import time
 from contextlib import contextmanager
 
@@ -40,10 +40,16 @@ def percentiles(samples):
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
+def _pinned(cpus):
+    """A preexec_fn that confines a child process (and every thread it starts) to ``cpus``."""
+    return None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
+
+
 @contextmanager
-def daemon(*extra):
+def daemon(*extra, cpus=None):
     process = subprocess.Popen([sys.executable, "-m", "cabinet_emulator", "--port", "0", "--log-level", "WARNING",
-                                *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+                                *extra], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                               preexec_fn=_pinned(cpus))
     started = time.perf_counter()
     try:
         line = process.stdout.readline()
@@ -61,27 +67,17 @@ def daemon(*extra):
 
 
 class EchoFloor:
-    """A bare Python loopback echo: request of command_size, reply of state_size (the floor)."""
+    """A bare loopback echo of the same frame sizes (benchmarks/echo.py), a process of its own like
+    the daemon, on the given ``cpus``."""
 
-    def __init__(self, command_size: int = 32, state_size: int = 152) -> None:
+    def __init__(self, cpus=None, command_size: int = 32, state_size: int = 152) -> None:
         self.command_size, self.state_size = command_size, state_size
-        self._server = socket.socket()
-        self._server.bind(("127.0.0.1", 0))
-        self._server.listen(1)
-        threading.Thread(target=self._serve, daemon=True).start()
-        self._client = socket.create_connection(self._server.getsockname())
+        self._process = subprocess.Popen(
+            [sys.executable, os.path.join(ROOT, "benchmarks", "echo.py"), str(command_size), str(state_size)],
+            stdout=subprocess.PIPE, text=True, preexec_fn=_pinned(cpus))
+        host, port = re.search(r"listening on ([\d.]+):(\d+)", self._process.stdout.readline()).groups()
+        self._client = socket.create_connection((host, int(port)))
         self._client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-    def _serve(self) -> None:
-        conn, _ = self._server.accept()
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        reply = bytes(self.state_size)
-        try:
-            while True:
-                read_exactly(conn, self.command_size)
-                conn.sendall(reply)
-        except Exception:
-            conn.close()
 
     def round_trips(self, count: int) -> list:
         request, times = bytes(self.command_size), []
@@ -94,28 +90,45 @@ class EchoFloor:
 
     def close(self) -> None:
         self._client.close()
-        self._server.close()
+        self._process.wait(timeout=10)
 
 
-def bench_poll(count: int, block: int = 500):
+def placements():
+    """Where the poll benchmark puts its processes: (name, this process's CPU, the peers' CPU).
+
+    Placement decides the floor: waking a process on the other vCPU of this VM costs ~25 µs each
+    way (the guest halts idle vCPUs at once), on the same one it costs a context switch. Left to
+    the scheduler, the echo and the daemon land differently from run to run, so the ratio would
+    compare two placements; pinned, poll and floor share one."""
+    cpus = sorted(os.sched_getaffinity(0))
+    one = [("one core", cpus[0], cpus[0])]
+    return ([("separate cores", cpus[0], cpus[1])] if len(cpus) > 1 else []) + one
+
+
+def bench_poll(count: int, client_cpu: int, peer_cpu: int, block: int = 500):
     """Polls and floor round trips in alternating blocks, so both see the same machine (a shared
     VM's speed drifts by tens of percent within a minute)."""
-    floor = EchoFloor()
+    affinity = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {client_cpu})
+    floor = EchoFloor(cpus={peer_cpu})
     times, floor_times, polling = [], [], 0.0
-    with daemon("--clock", "realtime") as (_, host, port, _ready):
-        with LibIiwa.connect(host, port, timeout=5) as iiwa:
-            for _ in range(200):
-                iiwa.state()
-            floor.round_trips(200)
-            while len(times) < count:
-                begin = time.perf_counter()
-                for _ in range(block):
-                    start = time.perf_counter()
+    try:
+        with daemon("--clock", "realtime", cpus={peer_cpu}) as (_, host, port, _ready):
+            with LibIiwa.connect(host, port, timeout=5) as iiwa:
+                for _ in range(200):
                     iiwa.state()
-                    times.append(time.perf_counter() - start)
-                polling += time.perf_counter() - begin
-                floor_times += floor.round_trips(block)
-    floor.close()
+                floor.round_trips(200)
+                while len(times) < count:
+                    begin = time.perf_counter()
+                    for _ in range(block):
+                        start = time.perf_counter()
+                        iiwa.state()
+                        times.append(time.perf_counter() - start)
+                    polling += time.perf_counter() - begin
+                    floor_times += floor.round_trips(block)
+    finally:
+        floor.close()
+        os.sched_setaffinity(0, affinity)
     return percentiles(times), len(times) / polling, percentiles(floor_times)
 
 
@@ -201,13 +214,18 @@ def main() -> None:
     args = parser.parse_args()
     polls = 3000 if args.quick else 20000
     rows = []
-    poll, rate, floor = bench_poll(polls)
-    rows.append(("poll round trip p50", f"{poll['p50']:.0f} µs", f"echo floor p50 {floor['p50']:.0f} µs",
-                 f"{poll['p50'] / floor['p50']:.2f}× floor (target ≤ 2.5×)"))
-    rows.append(("poll round trip p99", f"{poll['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs",
-                 "target ≤ 500 µs"))
-    rows.append(("poll round trip max", f"{poll['max']:.0f} µs", f"echo floor max {floor['max']:.0f} µs", ""))
-    rows.append(("polls per second", f"{rate:.0f}", f"echo {1e6 / floor['p50']:.0f} (from p50)", ""))
+    for place, client_cpu, peer_cpu in placements():
+        poll, rate, floor = bench_poll(polls, client_cpu, peer_cpu)
+        # The targets are for the daemon on a core of its own; on one core the client, the daemon's
+        # server thread and its physics thread take turns (reported, not a target).
+        shared = client_cpu == peer_cpu
+        where = f"poll, {place} (CPU {client_cpu} → {peer_cpu})"
+        rows.append((f"{where} p50", f"{poll['p50']:.0f} µs", f"echo floor p50 {floor['p50']:.0f} µs",
+                     f"{poll['p50'] / floor['p50']:.2f}× floor" + ("" if shared else " (target ≤ 2.5×)")))
+        rows.append((f"{where} p99", f"{poll['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs",
+                     "" if shared else "target ≤ 500 µs"))
+        rows.append((f"{where} max", f"{poll['max']:.0f} µs", f"echo floor max {floor['max']:.0f} µs", ""))
+        rows.append((f"{where}, polls/s", f"{rate:.0f}", f"echo {1e6 / floor['p50']:.0f} (from p50)", ""))
     servo_rate, late = bench_servo(2.0 if args.quick else 10.0)
     rows.append(("servo streaming rate", f"{servo_rate:.0f} Hz", "loop target 1000 Hz", "target ≥ 990 Hz"))
     rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 1 %"))

@@ -25,3 +25,33 @@ def test_each_scenario_simulates_the_seconds_asked_for(name):
 def test_an_unknown_scenario_is_refused():
     with pytest.raises(ValueError, match="unknown scenario"):
         instructions.scenario("teleport", 1)
+
+
+def _run_module():
+    spec = importlib.util.spec_from_file_location("benchmark_run", os.path.join(_BENCHMARKS, "run.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_echo_floor_answers_each_request_with_one_reply_of_the_state_size():
+    run = _run_module()
+    floor = run.EchoFloor(command_size=32, state_size=152)
+    try:
+        assert len(floor.round_trips(50)) == 50      # each read exactly 152 bytes, or it would hang
+        floor._client.sendall(bytes(31))             # a request cut short gets no reply yet
+        floor._client.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            floor._client.recv(1)
+    finally:
+        floor.close()
+
+
+def test_poll_placements_pin_to_cpus_this_process_may_use():
+    run = _run_module()
+    allowed = os.sched_getaffinity(0)
+    places = run.placements()
+    assert places[-1][0] == "one core" and places[-1][1] == places[-1][2]
+    for _name, client_cpu, peer_cpu in places:
+        assert {client_cpu, peer_cpu} <= allowed
+    assert len(places) == (2 if len(allowed) > 1 else 1)
