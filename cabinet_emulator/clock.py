@@ -109,12 +109,9 @@ class ThreadedClock(Clock):
         done_ticks = 0
         while self._running.is_set():
             if self.realtime:
-                elapsed = time.perf_counter() - origin
-                due = int(elapsed / dt) - done_ticks
+                due = int((time.perf_counter() - origin) / dt) - done_ticks
                 if due <= 0:
-                    # Until the next tick is due, not a fixed fraction of one: each wake-up takes
-                    # the GIL and a context switch from the server thread answering polls.
-                    time.sleep((done_ticks + 1) * dt - elapsed)
+                    time.sleep(dt * 0.5)
                     continue
                 if due > 200:  # more than 0.2 s behind: skip ahead rather than race to catch up
                     self.overruns += 1
