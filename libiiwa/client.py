@@ -21,7 +21,7 @@ from .errors import CommandRejected, InvalidArgument, LinkClosed
 from .link import Link
 from .protocol import (
     DEFAULT_PORT, STATE_LENGTH, CartesianDOF, CartesianPlane, Codec, Command, CommunicationMode,
-    ControlInterface, ControlMode, Error, ExecutionType, MotionType, StateIndex, command_frame,
+    ControlInterface, ControlMode, Error, ExecutionType, MotionType, POLL, StateIndex, command_frame,
 )
 from .state import RobotState
 from .transforms import abc_to_quaternion, quaternion_to_abc
@@ -29,8 +29,6 @@ from .transforms import abc_to_quaternion, quaternion_to_abc
 __all__ = ["LibIiwa", "utils"]
 
 NAN3 = [math.nan] * 3
-_POLL = command_frame(Command.EMPTY)   # built once: polls are the most frequent frame
-_POLL.setflags(write=False)
 
 
 class utils:
@@ -156,7 +154,7 @@ class LibIiwa:
     def state(self, refresh: bool = True) -> RobotState:
         """The robot state; with refresh, polled from the cabinet now (a poll never raises for status 0)."""
         if refresh:
-            return self._exchange(_POLL)
+            return self._exchange(POLL)
         return self._state
 
     def get_state(self, refresh: bool = False) -> dict:

@@ -47,26 +47,45 @@ def read_exactly(sock: socket.socket, size: int, deadline: Optional[float] = Non
     Raises LinkClosed on end of stream and LinkTimeout when ``deadline`` (a time.monotonic()
     value) passes first.
     """
+    # The first read takes what has arrived as it is: mostly the whole frame, with no buffer to
+    # assemble it in (on both ends of every round trip).
+    first = _read(sock, 0, size, deadline, sock.recv, size)
+    if len(first) == size:
+        return first
     buffer = bytearray(size)
     view = memoryview(buffer)
-    received = 0
+    received = len(first)
+    view[:received] = first
     while received < size:
-        if deadline is not None:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame")
-            sock.settimeout(remaining)
-        try:
-            count = sock.recv_into(view[received:], size - received)
-        except socket.timeout:
-            raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame") from None
-        except OSError as error:
-            raise LinkClosed(f"connection failed after {received} of {size} bytes: {error}") from error
-        if count == 0:
-            where = "between frames" if received == 0 else f"mid-frame, after {received} of {size} bytes"
-            raise LinkClosed(f"peer closed the connection {where}")
-        received += count
+        received += _read(sock, received, size, deadline, sock.recv_into, view[received:], size - received)
     return bytes(buffer)
+
+
+_TIMEOUT_RESOLUTION = 1e-3   # s, of a socket's wait
+
+
+def _read(sock: socket.socket, received: int, size: int, deadline: Optional[float], read, *arguments):
+    """One ``read(*arguments)`` of a frame's bytes within the deadline; nothing read raises LinkClosed."""
+    if deadline is not None:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame")
+        # CPython waits on a socket in whole milliseconds, rounded up: a timeout that ends less
+        # than one after the deadline keeps it as well as an exact one, and setting one is a
+        # system call (so a bounded exchange that reads its reply whole makes none).
+        current = sock.gettimeout()
+        if current is None or not remaining <= current < remaining + _TIMEOUT_RESOLUTION:
+            sock.settimeout(remaining)
+    try:
+        result = read(*arguments)
+    except socket.timeout:
+        raise LinkTimeout(f"timed out after {received} of {size} bytes of a frame") from None
+    except OSError as error:
+        raise LinkClosed(f"connection failed after {received} of {size} bytes: {error}") from error
+    if not result:
+        where = "between frames" if received == 0 else f"mid-frame, after {received} of {size} bytes"
+        raise LinkClosed(f"peer closed the connection {where}")
+    return result
 
 
 def listening_socket(ip: str, port: int, backlog: int = 1) -> socket.socket:
@@ -166,7 +185,8 @@ class Link:
             if sock is None:
                 raise LinkClosed(f"the link is closed ({self._closed_reason})")
             try:
-                sock.settimeout(limit)
+                if sock.gettimeout() != limit:   # mostly it still is: the reads keep it (see _read)
+                    sock.settimeout(limit)
                 try:
                     sock.sendall(frame)
                 except socket.timeout:

@@ -183,7 +183,7 @@ class Codec:
     object, so the two sides cannot disagree on layout or byte order.
     """
 
-    __slots__ = ("double_precision", "_dtype", "command_size", "state_size", "_structs")
+    __slots__ = ("double_precision", "_dtype", "command_size", "state_size", "_structs", "_poll")
 
     def __init__(self, double_precision: bool = False) -> None:
         self.double_precision = bool(double_precision)
@@ -194,6 +194,7 @@ class Codec:
         # needs no floating-point error state (numpy's errstate costs more than the conversion).
         letter = "d" if self.double_precision else "f"
         self._structs = {length: struct.Struct(f">{length}{letter}") for length in (COMMAND_LENGTH, STATE_LENGTH)}
+        self._poll = self._encode(np.zeros(COMMAND_LENGTH), COMMAND_LENGTH, "command")   # POLL's bytes
 
     def __repr__(self) -> str:
         return f"Codec(double_precision={self.double_precision})"
@@ -223,6 +224,8 @@ class Codec:
         return np.array(self._structs[length].unpack(frame))   # signalling NaNs arrive as NaN
 
     def encode_command(self, values: Iterable[float]) -> bytes:
+        if values is POLL:
+            return self._poll
         return self._encode(values, COMMAND_LENGTH, "command")
 
     def decode_command(self, frame: bytes) -> np.ndarray:
@@ -243,3 +246,9 @@ def command_frame(code: int, *arguments: float) -> np.ndarray:
     frame[0] = int(code)
     frame[1:1 + len(arguments)] = arguments
     return frame
+
+
+#: The poll (command 0: "send me the state"), the most frequent frame: built once, and encoded once
+#: per codec. Read-only, so that the bytes a codec keeps for it stay right.
+POLL = command_frame(Command.EMPTY)
+POLL.setflags(write=False)

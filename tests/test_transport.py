@@ -9,9 +9,12 @@ from __future__ import annotations
 import math
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from libiiwa import Codec, LibIiwa, LinkClosed, LinkError, LinkTimeout
 from libiiwa.link import Link, PeerFilter, read_exactly
@@ -101,6 +104,60 @@ def test_silent_peer_times_out_and_the_link_is_closed_afterwards(wire):
     assert peer.eof.wait(5.0)             # and the client really closed the socket
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.binary(min_size=1, max_size=160), st.data())
+def test_a_frame_in_any_pieces_is_read_whole_and_the_next_bytes_are_left(frame, data):
+    cuts = sorted(data.draw(st.sets(st.integers(1, len(frame) - 1), max_size=8)) if len(frame) > 1 else set())
+    pieces = [frame[a:b] for a, b in zip([0, *cuts], [*cuts, len(frame)])]
+    a, b = socket.socketpair()
+    with a, b:
+        def send():
+            for piece in pieces:
+                b.sendall(piece)
+                threading.Event().wait(0.0005)   # let the reader see each piece on its own
+            b.sendall(b"next")
+        thread = threading.Thread(target=send, daemon=True)
+        thread.start()
+        assert read_exactly(a, len(frame), time.monotonic() + 10) == frame
+        assert read_exactly(a, 4) == b"next"
+        thread.join(5.0)
+
+
+class _CountingSocket:
+    """A real socket that counts how often its timeout is set (each set is a system call)."""
+
+    def __init__(self, sock):
+        self._sock, self.timeouts_set = sock, 0
+
+    def settimeout(self, value):
+        self.timeouts_set += 1
+        self._sock.settimeout(value)
+
+    def __getattr__(self, name):
+        return getattr(self._sock, name)
+
+
+def test_a_bounded_link_sets_its_socket_timeout_once_not_per_exchange():
+    codec = Codec()
+    with socket.create_server((HOST, 0)) as server:
+        client_end = socket.create_connection(server.getsockname())
+        peer, _ = server.accept()
+        with peer, client_end:
+            def answer():
+                for _ in range(20):
+                    read_exactly(peer, codec.command_size)
+                    peer.sendall(codec.encode_state(np.zeros(38)))
+            thread = threading.Thread(target=answer, daemon=True)
+            thread.start()
+            counted = _CountingSocket(client_end)
+            link = Link(counted, codec, timeout=5.0)
+            for _ in range(20):
+                link.exchange(command_frame(Command.EMPTY))
+            thread.join(5.0)
+            assert counted.timeouts_set == 1
+            assert client_end.gettimeout() == 5.0
+
+
 def test_timeout_counts_the_whole_reply_not_each_piece():
     """A peer trickling bytes slower than the deadline allows still times out."""
     a, b = socket.socketpair()
@@ -118,7 +175,6 @@ def test_timeout_counts_the_whole_reply_not_each_piece():
 
         thread = threading.Thread(target=trickle, daemon=True)
         thread.start()
-        import time
         with pytest.raises(LinkTimeout, match="of 152 bytes"):
             read_exactly(a, 152, time.monotonic() + 0.1)
         deadline_reached.set()
