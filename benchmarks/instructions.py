@@ -1,7 +1,8 @@
-"""Instructions per control tick, counted by callgrind: a figure the VM's timing noise does not move.
+"""Instructions per control tick (and per poll), counted by callgrind: figures the VM's timing noise
+does not move.
 
-    python benchmarks/instructions.py            # the three ticks (~4 min; needs valgrind)
-    python benchmarks/instructions.py ptp        # one of: ptp, slot, study
+    python benchmarks/instructions.py            # the three ticks and a poll (~5 min; needs valgrind)
+    python benchmarks/instructions.py ptp        # one of: ptp, slot, study, poll
 
 Wall-clock figures on a shared machine drift by tens of percent within minutes (benchmarks/README.md),
 which hides a 10 % change of the tick. Valgrind's callgrind counts the instructions a program
@@ -9,6 +10,8 @@ executes, which repeats to within ≈ 10 % for the same code and inputs (the res
 layout and the garbage collector's timing). Each scenario runs twice under it, for
 one and for two simulated seconds after the same set-up; the difference over 1000 ticks is the cost
 of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchio and Ruckig.
+The poll scenario does the same with 1000 and 2000 polls (LibIiwa → emulator over loopback, both
+in this process, manual clock): both ends' Python per round trip, without the kernel's share.
 """
 
 from __future__ import annotations
@@ -47,10 +50,17 @@ def scenario(name: str, seconds: int) -> float:
         record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, 1),
                          Setup(contact="rigid", sensor_filter=0.01, max_time=seconds))
         return record["metrics"]["sim_s"]
+    if name == "poll":      # round trips of command 0, a thousand per "second"
+        from cabinet_emulator import Emulator
+        with Emulator() as emulator:
+            iiwa = emulator.client(timeout=5.0)
+            iiwa.state()
+            answered = sum(iiwa.state().is_ready_to_move for _ in range(seconds * TICKS_PER_SECOND))
+        return answered / TICKS_PER_SECOND
     raise ValueError(f"unknown scenario {name!r}")
 
 
-SCENARIOS = ("ptp", "slot", "study")
+SCENARIOS = ("ptp", "slot", "study", "poll")
 
 
 def _count(name: str, seconds: int, folder: str) -> int:
@@ -84,7 +94,8 @@ def main() -> None:
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed (apt-get install valgrind)")
     for name in args.scenarios or SCENARIOS:
-        print(f"{name:6s} {instructions_per_tick(name) / 1000:8.1f} k instructions per tick", flush=True)
+        unit = "poll" if name == "poll" else "tick"
+        print(f"{name:6s} {instructions_per_tick(name) / 1000:8.1f} k instructions per {unit}", flush=True)
 
 
 if __name__ == "__main__":
