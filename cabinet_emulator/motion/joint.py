@@ -118,6 +118,12 @@ class Brake(_SampledJointTrajectory):
 
     def __init__(self, start: JointReference, limits: JointLimits):
         start = _check_start(start)
+        # No axis accelerates beyond its limit: a reference that claims to (the finite-difference
+        # acceleration of a Cartesian servo's posture reaches 50 rad/s²) is no state a drive is
+        # in, and braking from it would first ramp that acceleration down at the jerk limit,
+        # coasting for seconds and whole turns. Such a brake starts from the velocity alone.
+        if (np.abs(start.qdd) > limits.a_max).any():
+            start = JointReference(start.q, start.qd, np.zeros(N_AXES))
         inp = _joint_input(start, limits)
         inp.control_interface = ruckig.ControlInterface.Velocity
         inp.target_velocity = [0.0] * N_AXES
