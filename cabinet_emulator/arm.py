@@ -179,6 +179,16 @@ class Arm:
         if not self.motion_active and not self.reference.qd.any():
             self.reference = JointReference.at_rest(self.world.q)
 
+    def place(self, q) -> None:
+        """Stand the arm still at q with simulated time back at 0: a simulation host's reset, not
+        a motion (nothing runs, nothing is broken or failed afterwards)."""
+        self._motion = None
+        self._joint_servo = self._cartesian_servo = self._tracker = None
+        self._breakable = self._safety_braking = False
+        self.broken = self.failed = False
+        self.world.reset(q)
+        self.reference = JointReference.at_rest(self.world.q)
+
     def stop(self) -> None:
         """Brake whatever moves to standstill as fast as the axes allow, and end any servo."""
         self._drop_servos()

@@ -112,6 +112,20 @@ class Cabinet:
             self.model.set_tool(None)
             self._apply_control_mode()
 
+    def place_arm(self, q) -> None:
+        """Put the arm at rest at q, simulated time back at 0, and start the session afresh: how a
+        simulation host resets between episodes (a real arm gets anywhere only by motions).
+        Episodes that start alike then run alike, to the last digit, whatever ran before."""
+        q = np.array(q, dtype=np.float64).reshape(-1)
+        if q.shape != (7,) or not np.isfinite(q).all():
+            raise ValueError(f"q must be 7 finite joint positions (rad), got {q.tolist()}")
+        if not self.model.within_limits(q):
+            raise ValueError(f"q {np.round(q, 4).tolist()} is outside the joint limits")
+        with self.lock:
+            self.arm.place(q)
+            self._measured_key = None      # time restarts: the cached state of t = 0 is stale
+            self.new_session()
+
     def peer_lost(self) -> None:
         """The peer vanished: stop the arm, as the real application ends (and brakes) then."""
         with self.lock:

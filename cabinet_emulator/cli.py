@@ -14,7 +14,7 @@ import numpy as np
 
 from libiiwa.link import PeerFilter
 from libiiwa.protocol import DEFAULT_PORT, Codec
-from libiiwa.transforms import abc_to_matrix
+from libiiwa.transforms import abc_to_matrix, matrix_to_abc
 
 from .cabinet import Cabinet
 from .server import CabinetServer
@@ -61,6 +61,18 @@ def _tool(text: str):
     return name, transform
 
 
+def _scene_option(text: str):
+    """KEY=VALUE, VALUE a number or comma-separated numbers (SI units, as the scene's options)."""
+    key, sep, value = text.partition("=")
+    try:
+        numbers = [float(v) for v in value.split(",")]
+    except ValueError:
+        numbers = []
+    if not key or not sep or not numbers or not all(math.isfinite(v) for v in numbers):
+        raise argparse.ArgumentTypeError(f"expected KEY=NUMBER[,NUMBER...], got {text!r}")
+    return key.strip(), numbers[0] if len(numbers) == 1 else tuple(numbers)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="iiwa-emulator", description=(
         "An emulated KUKA Sunrise cabinet running the libiiwa application on a simulated LBR iiwa."))
@@ -76,6 +88,8 @@ def parser() -> argparse.ArgumentParser:
                    help="realtime: simulated time follows the wall clock; fast: as fast as the CPU allows")
     p.add_argument("--robot", choices=("iiwa14", "iiwa7"), default="iiwa14")
     p.add_argument("--scene", choices=sorted(SCENES), default="table")
+    p.add_argument("--scene-option", action="append", type=_scene_option, default=[], metavar="KEY=VALUE",
+                   help="an option of the scene's builder in SI units, e.g. gap=0.0005 or seat=0.65,0,0.55 (repeatable)")
     p.add_argument("--tool", action="append", type=_tool, default=[], metavar="NAME:x,y,z[,a,b,c]",
                    help="a tool of the cabinet's tool list (400 selects by position), offset in mm and degrees")
     p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
@@ -85,6 +99,27 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _seat_the_cube(cabinet: Cabinet) -> None:
+    """The extraction scene starts with the cube in its seat (the arm's home pose would put it
+    anywhere, walls included); the log gives the seat's TCP pose, a learning environment's task frame."""
+    from .model import RobotModel
+    from .seating import Seating, Unreachable
+    from .slotted_base import SlottedBase, cube_tool
+
+    base = SlottedBase(cabinet.world)
+    g = base.geometry
+    model = RobotModel(cabinet.model.name)
+    model.set_tool(cube_tool(**cabinet.world.scene_options))
+    try:
+        seat = Seating(model, base).solve(g["polar"], g["azimuth"], g["roll"], g["gap"], g["friction"])
+    except Unreachable as reason:
+        parser().error(f"extraction scene: the arm cannot seat the cube there: {reason}")
+    cabinet.place_arm(seat.q)
+    frame = ",".join(f"{v:.3f}" for v in [*(base.seat_position * 1000.0), *np.degrees(matrix_to_abc(seat.rotation))])
+    log.info("extraction scene: the cube is seated; task frame %s (mm, degrees), travel %.1f mm, "
+             "the cube's tool 0,0,%.1f mm", frame, 1000.0 * base.travel, 1000.0 * g["holder_length"])
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
@@ -92,8 +127,18 @@ def main(argv: Optional[List[str]] = None) -> int:
         parser().error("--timestep must be in (0, 0.01] s")
     if not (math.isfinite(args.sensor_filter) and args.sensor_filter >= 0):
         parser().error("--sensor-filter must be a finite time ≥ 0 s")
-    cabinet = Cabinet(robot=args.robot, scene=args.scene, clock=args.clock, timestep=args.timestep,
-                      tools=args.tool, sensor_filter=args.sensor_filter)
+    tools = args.tool
+    try:
+        if args.scene == "extraction" and not tools:     # the cube is tool 0 unless told otherwise
+            from .slotted_base import cube_tool
+
+            tools = [("cube", cube_tool(**dict(args.scene_option)))]
+        cabinet = Cabinet(robot=args.robot, scene=args.scene, clock=args.clock, timestep=args.timestep,
+                          tools=tools, sensor_filter=args.sensor_filter, scene_options=dict(args.scene_option))
+    except (TypeError, ValueError) as error:     # a scene option the builder does not take
+        parser().error(f"scene {args.scene!r}: {error}")
+    if args.scene == "extraction":
+        _seat_the_cube(cabinet)
     server = CabinetServer(cabinet, Codec(args.double), host=args.host, port=args.port,
                            connect=args.connect, allowed_peers=args.allow)
     if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):

@@ -81,6 +81,10 @@ class Emulator:
         self._clients.append(client)
         return client
 
+    def place_arm(self, q) -> None:
+        """Stand the arm still at q (rad) with time back at 0 and a fresh session (see Cabinet.place_arm)."""
+        self.cabinet.place_arm(q)
+
     def push(self, body: str, wrench, point=None) -> None:
         """Apply a persistent external wrench [N, Nm, world frame] to a link until clear_pushes()."""
         with self.cabinet.lock:

@@ -140,6 +140,7 @@ class World:
             raise ValueError(f"unknown scene {scene!r}; known: {sorted(SCENES)}")
         self.robot = model
         self.scene = scene
+        self.scene_options = dict(scene_options)
         spec = mujoco.MjSpec.from_file(str(model.urdf_path))
         spec.compiler.fusestatic = False  # keep link_0 and the flange as bodies
         spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
@@ -391,5 +392,6 @@ class World:
         return self._to_flange_frame(total)
 
 
-# The contact scenes that build on the table (the slotted base) register themselves on import.
-from . import scenes as _scenes  # noqa: E402,F401
+# The contact scenes that build on the table (the overlay study's slot, the extraction task's
+# slotted base) register themselves on import.
+from . import scenes as _scenes, slotted_base as _slotted_base  # noqa: E402,F401

@@ -160,8 +160,12 @@ class RobotModel:
         return pin.nonLinearEffects(self.pin_model, self._data, q, v).copy()
 
     # ---------------------------------------------------------------- inverse kinematics
-    def ik(self, p, R, q_seed, *, position_tolerance=1e-6, rotation_tolerance=1e-6, max_iterations=100):
+    def ik(self, p, R, q_seed, *, position_tolerance=1e-6, rotation_tolerance=1e-6, max_iterations=100,
+           locked=()):
         """Joint angles placing the TCP at (p, R), or None if not reached within tolerance.
+
+        ``locked`` joints (0-based) keep the seed's value: locking A3 picks one of the 7-axis arm's
+        postures (the elbow's turn about the shoulder-wrist line) and leaves a 6-axis problem.
 
         Damped least squares on the SE(3) error log6(T_current⁻¹ T_target) with the TCP's LOCAL
         Jacobian, kept inside [q_min, q_max]. The damping grows with the error and steps are
@@ -186,6 +190,9 @@ class RobotModel:
             if it == max_iterations:
                 break
             J = pin.getFrameJacobian(model, data, tcp, pin.LOCAL)
+            if locked:
+                J = J.copy()
+                J[:, list(locked)] = 0.0    # a locked joint takes no part in the step
             # Error-proportional damping (Levenberg-Marquardt after Sugihara 2011) plus a small
             # floor that bounds steps near singularities.
             damping = 1e-10 + 0.1 * (ep2 + er2)
