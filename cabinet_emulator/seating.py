@@ -30,7 +30,7 @@ ROLLS = (0.0, 45.0, 22.5, 67.5)
 # Points along the way out at which the arm must still reach the cube (beyond the mouth by this).
 _PATH_POINTS = 4
 _PATH_BEYOND = 0.02  # m
-# IK seeds besides the last solution: HOME and HOME with the elbow up and the wrist flipped, each
+# IK seeds: HOME and HOME with the elbow up and the wrist flipped, each
 # turned about A1 to face the wrist and tried with A3 locked at each posture in turn (the 7th axis'
 # freedom: the elbow's turn about the shoulder-wrist line, which an unlocked IK leaves to chance).
 _SEEDS = (HOME, np.radians([0.0, 45.0, 0.0, -100.0, 0.0, -45.0, 0.0]))
@@ -66,7 +66,6 @@ class Seating:
         self._cube = self._m.geom("cube").id
         self._walls = {self._m.geom(name).id for name in WALLS}
         self._seeds = list(seeds)
-        self._last = None
         self._wrist = _WristReach(model, base.geometry["holder_length"])
 
     def solve(self, polar: float, azimuth: float, roll: Optional[float], gap: float, friction: float) -> Seat:
@@ -78,7 +77,9 @@ class Seating:
         if reason:
             raise Unreachable(reason)
         rolls = ROLLS if roll is None else (float(roll),)
-        seeds = ([(self._last, ())] if self._last is not None else []) + self._facing(seat + self._wrist.offset * direction)
+        # Fixed seeds only (no warm start from the last solution): a set-up's seat then does not
+        # depend on the set-ups before it, and episodes replay to the last digit.
+        seeds = self._facing(seat + self._wrist.offset * direction)
         collision = None
         for base_roll in rolls:
             for turn in (0.0, 90.0, 180.0, 270.0):
@@ -91,7 +92,6 @@ class Seating:
                     collision = (_singular(q) or self._collision(q)
                                  or self._path_blocked(q, seat, rotation, direction, travel))
                     if collision is None:
-                        self._last = q
                         return Seat(q, rotation, base_roll % 90.0)
         what = f"roll {roll}°" if roll is not None else f"any roll of {list(ROLLS)}°"
         raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")

@@ -156,7 +156,7 @@ def _scene_extraction(spec: mujoco.MjSpec, **options) -> None:
     table_options = {k: options.pop(k) for k in ("table_half_size", "table_thickness") if k in options}
     _scene_table(spec, **table_options)
     g = extraction_geometry(**options)
-    rgba = [0.35, 0.4, 0.5, 1.0]
+    rgba = [0.35, 0.45, 0.6, 0.45]         # see-through, so that a picture shows the cube in its slot
     poses = _body_poses(g, *seat_pose(**options), g["gap"])
     for (name, _, half), (position, quaternion) in zip(_wall_layout(g, g["gap"]), poses):
         body = spec.worldbody.add_body(name=name, pos=position.tolist(), quat=quaternion.tolist())
@@ -174,6 +174,9 @@ def _scene_extraction(spec: mujoco.MjSpec, **options) -> None:
                              size=[g["cube_size"] / 4, g["cube_size"] / 4, reach / 2], mass=0.0,
                              rgba=[0.6, 0.6, 0.6, 1.0])
     holder.contype = holder.conaffinity = 0
+    spec.compiler.discardvisual = False     # the holder is a visual geom only: keep it for pictures
+    spec.worldbody.add_light(name="overhead", pos=[0.3, 0.0, 2.5], dir=[0.0, 0.0, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                             diffuse=[0.6, 0.6, 0.6], specular=[0.2, 0.2, 0.2])
     return None
 
 

@@ -196,8 +196,9 @@ class SimulatedCell:
         from .rendering import render_world
 
         with self.emulator.cabinet.lock:
+            direction = self.base.opening_direction
             self._renderer, image = render_world(self.emulator.world, self._renderer, width, height,
-                                                 look_at=self.base.seat_position)
+                                                 look_at=self.base.seat_position + 0.1 * direction, across=direction)
         return image
 
     def close(self) -> None:

@@ -42,6 +42,7 @@ from .task import ACTION_SCALE, WINDOW, Track, hint_reward, perturbed_hint
 __all__ = ["ExtractionEnv", "HintedExtractionEnv"]
 
 SCENARIO_OPTIONS = ("gap", "friction", "polar", "azimuth", "roll")
+OBSERVED_FORCE = 5000.0   # N, the observation space's bound on each force component
 # The servo's limits: the defaults (1 m/s², 1 m/s³) cannot follow 1 cm steps at 15 Hz, and the
 # servo, not the contact, would set the pace; these let a free cube move a full step per step.
 SERVO_VELOCITY, SERVO_ACCELERATION, SERVO_JERK = 1.0, 10.0, 1000.0   # m/s, m/s², m/s³
@@ -109,8 +110,11 @@ class ExtractionEnv(gymnasium.Env):
             self.cell = RobotCell(iiwa, task_frame, tool=tool, rate=rate, monitor_rate=monitor_rate,
                                   force_limit=force_limit)
         self.iiwa = self.cell.iiwa
-        size = 12 if self.hinted else 9
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+        # Bounds with a physical reason: TCP positions lie within the arm's reach (1.3 m with the
+        # holder), so differences stay within ±3 m; the filtered force estimate within ±5 kN; the
+        # hint is a unit vector.
+        high = np.array([3.0] * 6 + [OBSERVED_FORCE] * 3 + ([1.0] * 3 if self.hinted else []), dtype=np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.frame: Optional[TaskFrame] = None
         self.scenario: Optional[Scenario] = None
