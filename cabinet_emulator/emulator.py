@@ -73,8 +73,15 @@ class Emulator:
         """Manual clock: simulate ``seconds`` more; returns the control ticks run."""
         return self.cabinet.advance(seconds)
 
-    def client(self, **options) -> LibIiwa:
-        """A LibIiwa connected to this emulator (closed with it)."""
+    def client(self, inline: bool = False, **options) -> LibIiwa:
+        """A LibIiwa connected to this emulator (closed with it): over loopback TCP, or with
+        ``inline`` served in the calling thread (the same frames, without sockets and thread
+        hand-offs: what a learning environment on the manual clock wants)."""
+        if inline:
+            options.pop("timeout", None)      # an in-process peer answers in this thread
+            client = LibIiwa.over(self.server.inline_peer(), **options)
+            self._clients.append(client)
+            return client
         host, port = self.address
         options.setdefault("double_precision", self.double_precision)
         client = LibIiwa.connect(host, port, **options)

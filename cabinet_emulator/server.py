@@ -15,7 +15,7 @@ import threading
 from typing import Iterable, Optional, Tuple
 
 from libiiwa.errors import LinkError
-from libiiwa.link import PeerFilter, listening_socket, read_exactly
+from libiiwa.link import CallLink, PeerFilter, listening_socket, read_exactly
 from libiiwa.protocol import Codec
 
 __all__ = ["CabinetServer"]
@@ -34,6 +34,20 @@ def _peer_gone(sock: socket.socket) -> bool:
         return False
     except OSError:
         return True
+
+
+class _InlinePeer:
+    """Stands for an in-process peer where the server keeps its peer's socket: dropping it (the
+    server stops) closes the peer's link, as closing a socket ends a TCP peer's."""
+
+    link: Optional[CallLink] = None
+
+    def shutdown(self, how) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.link is not None:
+            self.link.close("the emulator stopped serving")
 
 
 class CabinetServer:
@@ -134,6 +148,32 @@ class CabinetServer:
             log.info("connected to the workstation at %s:%d", host, port)
             self._serve(sock, (host, port))
 
+    # -- a peer in this process ----------------------------------------------------------------
+
+    def inline_peer(self) -> CallLink:
+        """A peer in this process, served in the caller's own thread (CallLink): a session like a
+        TCP peer's (fresh settings; one peer at a time, so TCP peers are refused meanwhile; closing
+        it stops the arm), without sockets or thread hand-offs. For a host on the manual clock."""
+        peer = _InlinePeer()
+        if not self._claim(peer):
+            raise RuntimeError("another peer is being served: one peer at a time")
+        self.sessions += 1
+        self.cabinet.new_session()
+        codec, cabinet = self.codec, self.cabinet
+
+        def answer(frame: bytes) -> bytes:
+            state = cabinet.handle(codec.decode_command(frame))
+            self.frames += 1
+            return codec.encode_state(state)
+
+        def ended() -> None:
+            cabinet.peer_lost()
+            self._drop_peer(peer)
+            log.info("in-process session ended")
+
+        peer.link = CallLink(answer, codec, on_close=ended)
+        return peer.link
+
     # -- one peer -------------------------------------------------------------------------------
 
     def _claim(self, sock: socket.socket, wind_up: float = 2.0) -> bool:
@@ -144,7 +184,7 @@ class CabinetServer:
         being refused.
         """
         with self._peer_free:
-            if self._peer is not None and _peer_gone(self._peer):
+            if isinstance(self._peer, socket.socket) and _peer_gone(self._peer):
                 self._peer_free.wait_for(lambda: self._peer is None, timeout=wind_up)
             if self._peer is not None:
                 return False

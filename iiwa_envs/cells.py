@@ -5,7 +5,9 @@ the cube in its seat at a reset, and paces the steps:
 
 * ``SimulatedCell``: an in-process emulator with the manual clock. A reset places the base and
   stands the arm in its seat directly (no motion needs simulating), so episodes that start alike
-  run alike, to the last digit.
+  run alike, to the last digit. The client's frames are served in the calling thread by default
+  (``transport="inline"``: the same bytes as over TCP, without the thread hand-offs that would
+  cost more than the physics), or over loopback TCP (``"tcp"``).
 * ``RobotCell``: a connected LibIiwa (the daemon or a real cabinet) and the seat's pose, the task
   frame, given by the user. A reset retreats along the slot and re-inserts the cube with slow,
   compliant, force-guarded standard motions; steps are paced by the wall clock.
@@ -157,19 +159,21 @@ class SimulatedCell:
     simulated = True
 
     def __init__(self, scene: Optional[dict] = None, robot: str = "iiwa14", sensor_filter: float = 0.01,
-                 rate: float = 15.0, monitor_rate: float = 100.0) -> None:
+                 rate: float = 15.0, monitor_rate: float = 100.0, transport: str = "inline") -> None:
         from cabinet_emulator import Emulator
         from cabinet_emulator.model import RobotModel
         from cabinet_emulator.slotted_base import SlottedBase, cube_tool, extraction_geometry
 
         self.scene = dict(scene or {})
         extraction_geometry(**self.scene)            # bad options fail here, before anything starts
+        if transport not in ("inline", "tcp"):
+            raise ValueError(f"transport must be 'inline' (frames served in this thread) or 'tcp', got {transport!r}")
         tool = cube_tool(**self.scene)
         self.emulator = Emulator(robot=robot, scene="extraction", clock="manual", tools=[("cube", tool)],
                                  scene_options=self.scene, sensor_filter=sensor_filter)
         self.emulator.start()
         try:
-            self.iiwa = self.emulator.client(timeout=EXCHANGE_TIMEOUT)
+            self.iiwa = self.emulator.client(inline=transport == "inline", timeout=EXCHANGE_TIMEOUT)
             self.base = SlottedBase(self.emulator.world)
             model = RobotModel(robot)
             model.set_tool(tool)

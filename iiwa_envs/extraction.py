@@ -55,7 +55,8 @@ class ExtractionEnv(gymnasium.Env):
     ``variability`` (gap, friction, opening direction) or takes the parameters given in
     ``reset(options=...)``; an orientation the arm cannot reach is drawn again (up to
     ``max_resamples`` times), or raises ``iiwa_envs.Unreachable`` when the options fixed it.
-    ``scene`` overrides the slotted base's geometry (cabinet_emulator.slotted_base.EXTRACTION_DEFAULTS).
+    ``scene`` overrides the slotted base's geometry (cabinet_emulator.slotted_base.EXTRACTION_DEFAULTS);
+    ``transport`` is how the client reaches the emulator ("inline", the default, or "tcp").
 
     Real: ``iiwa`` (a connected LibIiwa, to the daemon or a cabinet) and ``task_frame`` (the seated
     cube's TCP pose, a TaskFrame or x, y, z [m], A, B, C [rad] with ``travel`` [m], how far the cube
@@ -72,7 +73,7 @@ class ExtractionEnv(gymnasium.Env):
                  force_limit: float = 60.0, overlay: bool = True, overlay_amplitude: float = 3.0,
                  overlay_frequency: float = 7.5, rate: float = 15.0, monitor_rate: float = 100.0,
                  window: int = WINDOW, sensor_filter: float = 0.01, robot: str = "iiwa14",
-                 max_resamples: int = 100, render_mode: Optional[str] = None) -> None:
+                 max_resamples: int = 100, transport: str = "inline", render_mode: Optional[str] = None) -> None:
         super().__init__()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -97,7 +98,7 @@ class ExtractionEnv(gymnasium.Env):
             if task_frame is not None:
                 raise ValueError("a task_frame describes a real cell: give the connected iiwa with it")
             self.cell = SimulatedCell(scene, robot=robot, sensor_filter=sensor_filter, rate=rate,
-                                      monitor_rate=monitor_rate)
+                                      monitor_rate=monitor_rate, transport=transport)
         else:
             if render_mode is not None:
                 raise ValueError("rendering needs the simulated cell (no iiwa given)")

@@ -65,10 +65,10 @@ class LibIiwa:
                  run_without_communication: bool = False, *, role: str = "listen",
                  timeout: Optional[float] = None, accept_timeout: Optional[float] = None,
                  connect_timeout: Optional[float] = 10.0, allowed_peers: Optional[Iterable[str]] = None,
-                 strict: bool = True) -> None:
+                 strict: bool = True, link=None) -> None:
         if role not in ("listen", "connect"):
             raise InvalidArgument(f"role must be 'listen' or 'connect', got {role!r}")
-        self.codec = Codec(double_precision)
+        self.codec = Codec(double_precision) if link is None else link.codec
         self.strict = bool(strict)
         self.role = role
         self._lock = threading.RLock()   # one whole method at a time: some send several frames
@@ -81,6 +81,9 @@ class LibIiwa:
         self._fake = bool(run_without_communication)
         if self._fake:
             return
+        if link is not None:          # an open link of the caller's (LibIiwa.over)
+            self._link = link
+            return
         if role == "listen":
             self._link = Link.listen(ip or "0.0.0.0", port, self.codec, allowed_peers=allowed_peers,
                                      accept_timeout=accept_timeout, timeout=timeout)
@@ -92,6 +95,12 @@ class LibIiwa:
     def connect(cls, host: str = "127.0.0.1", port: int = DEFAULT_PORT, **options) -> "LibIiwa":
         """Connect to a listening cabinet emulator daemon."""
         return cls(host, port, role="connect", **options)
+
+    @classmethod
+    def over(cls, link, **options) -> "LibIiwa":
+        """A client on an open link: a ``libiiwa.link.Link`` or ``CallLink`` (an in-process peer,
+        as ``cabinet_emulator.Emulator.client(inline=True)`` makes); its codec sets the precision."""
+        return cls(role="connect", link=link, **options)
 
     @classmethod
     def listen(cls, ip: str = "0.0.0.0", port: int = DEFAULT_PORT, **options) -> "LibIiwa":

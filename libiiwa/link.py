@@ -11,14 +11,14 @@ import logging
 import socket
 import threading
 import time
-from typing import Iterable, Optional, Sequence
+from typing import Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
 from .errors import LinkClosed, LinkError, LinkTimeout
 from .protocol import Codec
 
-__all__ = ["Link", "read_exactly", "PeerFilter", "listening_socket"]
+__all__ = ["Link", "CallLink", "read_exactly", "PeerFilter", "listening_socket"]
 
 log = logging.getLogger("libiiwa.link")
 
@@ -226,3 +226,48 @@ class Link:
             self._sock.close()
             self._sock = None
             self._closed_reason = reason
+
+
+class CallLink:
+    """A link to a peer in this very process: every command frame, encoded as on the wire, is handed
+    to ``answer(frame) -> reply frame`` in the calling thread. No socket and no thread hand-off,
+    so an exchange costs what encoding, the peer's work and decoding cost (an in-process emulator
+    on its manual clock: a learning environment's thousands of exchanges a second). The frames are
+    the wire's bytes, checked for their size, so the codec is exercised as over TCP; ``timeout``
+    is kept for the interface only (the peer answers in this thread or not at all).
+    """
+
+    def __init__(self, answer: Callable[[bytes], bytes], codec: Codec,
+                 on_close: Optional[Callable[[], None]] = None, peer: Sequence = ("in-process", 0)) -> None:
+        self._answer: Optional[Callable[[bytes], bytes]] = answer
+        self._on_close = on_close
+        self.codec = codec
+        self.timeout = None
+        self.peer = tuple(peer)
+        self._lock = threading.Lock()
+        self._closed_reason: Optional[str] = None
+
+    @property
+    def closed(self) -> bool:
+        return self._answer is None
+
+    def exchange(self, command: np.ndarray, timeout: Optional[float] = ...) -> np.ndarray:
+        frame = self.codec.encode_command(command)
+        with self._lock:
+            answer = self._answer
+            if answer is None:
+                raise LinkClosed(f"the link is closed ({self._closed_reason})")
+            reply = answer(frame)
+        if len(reply) != self.codec.state_size:
+            self.close(f"the peer answered {len(reply)} bytes")
+            raise LinkClosed(f"the in-process peer answered {len(reply)} bytes, not a {self.codec.state_size}-byte state frame")
+        return self.codec.decode_state(reply)
+
+    def close(self, reason: str = "closed by the user") -> None:
+        with self._lock:
+            if self._answer is None:
+                return
+            self._answer, self._closed_reason = None, reason
+            on_close, self._on_close = self._on_close, None
+        if on_close is not None:
+            on_close()

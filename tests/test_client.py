@@ -134,7 +134,7 @@ GOLDEN = [
 ]
 
 # Public methods whose wire behaviour is tested elsewhere in this file or in test_transport.py.
-TESTED_ELSEWHERE = {"wait_motion_done", "shutdown", "close", "connect", "listen"}
+TESTED_ELSEWHERE = {"wait_motion_done", "shutdown", "close", "connect", "listen", "over"}  # over: test_transport.py
 
 
 def golden_id(case):

@@ -436,3 +436,17 @@ def test_the_same_environment_runs_against_the_daemon(daemon):
     finally:
         env.close()
         iiwa.shutdown()
+
+
+def test_inline_and_tcp_transports_give_the_same_episode(make_env):
+    """The in-process link carries the very frames TCP does: the episodes agree to the last digit."""
+    actions = np.random.default_rng(9).uniform(-1, 1, size=(12, 3)).astype(np.float32)
+    episodes = []
+    for transport in ("inline", "tcp"):
+        env = make_env(transport=transport)
+        observations = [env.reset(seed=4)[0]]
+        observations += [env.step(action)[0] for action in actions]
+        episodes.append(np.array(observations))
+    np.testing.assert_array_equal(episodes[0], episodes[1])
+    with pytest.raises(ValueError, match="transport"):
+        gymnasium.make("libiiwa/Extraction-v0", transport="udp")

@@ -184,3 +184,31 @@ def test_the_daemon_refuses_bad_scene_options(daemon, option, message):
     d = daemon("--port", "0", "--scene", "extraction", "--scene-option", option, start=False)
     assert d.wait(20.0) == 2
     assert message in d.log()
+
+
+# ------------------------------------------------------------------------------ the in-process link
+
+def test_an_inline_client_is_a_session_like_a_tcp_peer():
+    """Frames served in the caller's thread: the same answers, one peer at a time, and closing it
+    ends the session (the arm stops)."""
+    from libiiwa import CommandRejected, ControlInterface, LinkClosed
+
+    with Emulator() as emulator:
+        iiwa = emulator.client(inline=True)
+        assert emulator.server.sessions == 1
+        assert iiwa.set_control_interface(ControlInterface.SERVO)
+        with pytest.raises(CommandRejected) as refusal:
+            iiwa.set_tool(3)                             # as over TCP: no tools configured
+        assert refusal.value.error == -11 or int(refusal.value.error) < 0
+        with pytest.raises(LinkClosed):                   # a TCP peer meanwhile is refused
+            other = LibIiwa.connect(*emulator.address, timeout=5.0, connect_timeout=2.0)
+            other.state()
+        iiwa.command_joint_position(np.radians([20.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0]))
+        emulator.advance(0.2)
+        assert emulator.arm.servo_active
+        iiwa.shutdown()
+        assert not emulator.arm.servo_active           # the session's end stops the arm
+        with pytest.raises(LinkClosed):
+            iiwa.state()
+        with LibIiwa.connect(*emulator.address, timeout=5.0) as tcp:   # and the next peer is served
+            assert tcp.state().is_ready_to_move

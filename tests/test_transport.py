@@ -415,3 +415,44 @@ def test_last_round_trip_is_measured(wire):
     assert math.isnan(client.last_round_trip)
     client.command_stop()
     assert client.last_round_trip > 0
+
+
+# ------------------------------------------------------------------------------ in-process links
+
+@pytest.mark.parametrize("double", [False, True])
+def test_a_call_link_carries_the_wire_frames_in_the_calling_thread(double):
+    from libiiwa.link import CallLink
+
+    codec = Codec(double)
+    seen = []
+
+    def answer(frame: bytes) -> bytes:
+        seen.append((frame, threading.current_thread()))
+        reply = np.zeros(38)
+        reply[0] = 1.0                     # status: accepted
+        reply[1:8] = codec.decode_command(frame)[1:8]
+        return codec.encode_state(reply)
+
+    closed = []
+    iiwa = LibIiwa.over(CallLink(answer, codec, on_close=lambda: closed.append(True)))
+    assert iiwa.codec.double_precision is double
+    assert iiwa.command_joint_position([0.1, 0.2, 0.3, -0.4, 0.5, 0.6, 0.7])
+    frame, thread = seen[-1]
+    assert frame == codec.encode_command(command_frame(Command.JOINT_POSITION, 0.1, 0.2, 0.3, -0.4, 0.5, 0.6, 0.7))
+    assert thread is threading.current_thread()
+    np.testing.assert_allclose(iiwa.state(refresh=False).joint_position, [0.1, 0.2, 0.3, -0.4, 0.5, 0.6, 0.7], atol=1e-6)
+    iiwa.shutdown()
+    assert closed == [True]
+    with pytest.raises(LinkClosed, match="shut down"):
+        iiwa.state()
+
+
+def test_a_call_link_whose_peer_answers_a_wrong_size_is_closed():
+    from libiiwa.link import CallLink
+
+    codec = Codec(False)
+    iiwa = LibIiwa.over(CallLink(lambda frame: b"\0" * 10, codec))
+    with pytest.raises(LinkClosed, match="10 bytes"):
+        iiwa.state()
+    with pytest.raises(LinkClosed):
+        iiwa.state()

@@ -1,0 +1,130 @@
+"""Speed of the extraction environments (iiwa_envs), each figure beside a baseline of the same run.
+
+    python benchmarks/envs.py            # a table at the end
+    python benchmarks/envs.py --quick
+
+1. Steps per second of one environment on one core, in contact (gap 0.25 mm, μ 0.5, a slot lying
+   sideways; each action a full step along the slot plus ±1 cm of noise across it, as the overlay
+   study's extraction), beside bare ``mj_step`` of the same model from the same states: what the
+   physics alone costs for the same simulated time. The ratio is the environment's overhead.
+2. AsyncVectorEnv with one and with two worker processes (one emulator each): total steps per
+   second and the scaling from one to two.
+3. One reset (draw a set-up, seat the cube, place base and arm, configure the cabinet through the
+   client): median and range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import gymnasium  # noqa: E402
+import mujoco  # noqa: E402
+
+import iiwa_envs  # noqa: E402,F401
+from iiwa_envs.baseline import full_length_step  # noqa: E402
+
+CONTACT = dict(gap=0.25e-3, friction=0.5, polar=90.0, azimuth=60.0)
+ENV_ID = "libiiwa/Extraction-v0"
+
+
+def _actions(direction, rng, count):
+    across = np.linalg.svd(direction.reshape(1, 3))[2][1:]          # two axes across the slot
+    noise = rng.uniform(-1.0, 1.0, size=(count, 2)) @ across
+    return (full_length_step(direction) + noise).clip(-1, 1).astype(np.float32)
+
+
+def bench_steps(steps: int, seed: int = 0):
+    """(env steps/s, bare-physics steps/s for the same simulated time, simulated s per step)."""
+    env = gymnasium.make(ENV_ID, max_episode_steps=100)
+    rng = np.random.default_rng(seed)
+    done, elapsed, states = 0, 0.0, []
+    world = env.unwrapped.cell.emulator.world
+    while done < steps:
+        env.reset(seed=int(rng.integers(2**31)), options=CONTACT)
+        actions = _actions(env.unwrapped.frame.opening_direction, rng, 100)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            done += 1
+            if len(states) < 200:
+                state = mujoco.MjData(world.mj_model)
+                mujoco.mj_copyData(state, world.mj_model, world.mj_data)
+                states.append(state)
+            if terminated or truncated or done >= steps:
+                break
+        elapsed += time.perf_counter() - start
+    period = 1.0 / 15.0
+    ticks_per_step = period / world.mj_model.opt.timestep
+    # The same model from the same states, under the torques the controller last applied.
+    m = world.mj_model
+    bare_start = time.perf_counter()
+    ticks = 0
+    for state in states:
+        mujoco.mj_step(m, state, int(round(ticks_per_step)))
+        ticks += int(round(ticks_per_step))
+    bare = time.perf_counter() - bare_start
+    env.close()
+    return done / elapsed, ticks / ticks_per_step / bare
+
+
+def bench_vector(num_envs: int, steps: int, seed: int = 0) -> float:
+    vector = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async")
+    rng = np.random.default_rng(seed)
+    try:
+        vector.reset(seed=seed, options=CONTACT)
+        start = time.perf_counter()
+        for _ in range(steps):
+            vector.step(rng.uniform(-1, 1, size=(num_envs, 3)).astype(np.float32))
+        return num_envs * steps / (time.perf_counter() - start)
+    finally:
+        vector.close()
+
+
+def bench_reset(count: int, seed: int = 0):
+    env = gymnasium.make(ENV_ID)
+    env.reset(seed=seed)
+    times = []
+    for i in range(count):
+        start = time.perf_counter()
+        env.reset(seed=seed + i + 1)             # drawn set-ups: resampling included
+        times.append(time.perf_counter() - start)
+    env.close()
+    return np.array(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    steps = 300 if args.quick else 1500
+    rows = []
+    rates = [bench_steps(steps, seed) for seed in range(3)]
+    env_rates, bare_rates = np.array([r[0] for r in rates]), np.array([r[1] for r in rates])
+    rows.append(("env steps/s, one core, in contact", f"{np.median(env_rates):.0f} "
+                 f"({env_rates.min():.0f}-{env_rates.max():.0f})", "≥ 300"))
+    rows.append(("  bare mj_step, same simulated time (steps/s)", f"{np.median(bare_rates):.0f}", ""))
+    rows.append(("  env ÷ bare physics cost", f"{np.median(bare_rates / env_rates):.2f}×", ""))
+    rows.append(("  real-time factor", f"{np.median(env_rates) / 15:.1f}×", "≥ 20×"))
+    one, two = bench_vector(1, steps // 3), bench_vector(2, steps // 3)
+    rows.append(("AsyncVectorEnv, 1 worker (steps/s)", f"{one:.0f}", ""))
+    rows.append(("AsyncVectorEnv, 2 workers (steps/s)", f"{two:.0f}", ""))
+    rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×"))
+    resets = bench_reset(20 if args.quick else 100)
+    rows.append(("reset (ms), median (min-max)", f"{1000 * np.median(resets):.1f} "
+                 f"({1000 * resets.min():.1f}-{1000 * resets.max():.1f})", ""))
+    width = max(len(r[0]) for r in rows)
+    print(f"{'figure':<{width}}  {'measured':>22}  goal")
+    for name, value, goal in rows:
+        print(f"{name:<{width}}  {value:>22}  {goal}")
+
+
+if __name__ == "__main__":
+    main()
