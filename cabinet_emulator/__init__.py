@@ -5,6 +5,14 @@ integrates the arm under the controller's joint torques, Pinocchio is the contro
 Ruckig generates the trajectories. Run it as a daemon (``iiwa-emulator``) or in-process (Emulator).
 """
 
-from .emulator import Emulator
+import os as _os
+import platform as _platform
+
+# MuJoCo picks its GL when first imported (here, through the world): without a display, EGL renders
+# offscreen (pictures of a scene, iiwa_envs); physics never needs a GL.
+if _platform.system() == "Linux" and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
+
+from .emulator import Emulator  # noqa: E402
 
 __all__ = ["Emulator"]

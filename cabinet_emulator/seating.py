@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import mujoco
 import numpy as np
@@ -30,11 +30,11 @@ ROLLS = (0.0, 45.0, 22.5, 67.5)
 # Points along the way out at which the arm must still reach the cube (beyond the mouth by this).
 _PATH_POINTS = 4
 _PATH_BEYOND = 0.02  # m
-# IK seeds: HOME and HOME with the elbow up and the wrist flipped, each
-# turned about A1 to face the wrist and tried with A3 locked at each posture in turn (the 7th axis'
-# freedom: the elbow's turn about the shoulder-wrist line, which an unlocked IK leaves to chance).
-_SEEDS = (HOME, np.radians([0.0, 45.0, 0.0, -100.0, 0.0, -45.0, 0.0]))
-POSTURES = tuple(np.radians([0.0, 45.0, -45.0, 90.0, -90.0]))
+# The 7th axis leaves the elbow free to swivel about the shoulder-wrist line. An IK left to itself
+# picks the swivel nearest its seed, often the elbow straight up, where A2 is near 0 (A1 and A3 in
+# line: a singularity). So each seed puts the elbow at a chosen swivel angle (from straight up,
+# about the shoulder-wrist line), with A1 and A2 locked there, and the IK solves the rest.
+SWIVELS = tuple(np.radians([60.0, -60.0, 120.0, -120.0, 0.0, 180.0]))
 # A2 or A6 near 0 lines up two axes (shoulder: A1 with A3; wrist: A5 with A7): there a straight
 # move needs fast turns of the aligned pair, and a real arm's path planner refuses or slows down.
 _SINGULAR = math.radians(10.0)
@@ -56,7 +56,7 @@ class Seat:
 class Seating:
     """Solves seats for one slotted base. ``model`` must carry the cube as its tool."""
 
-    def __init__(self, model: RobotModel, base, seeds: Sequence[np.ndarray] = _SEEDS) -> None:
+    def __init__(self, model: RobotModel, base) -> None:
         self.model = model
         self.base = base
         world = base.world
@@ -65,28 +65,28 @@ class Seating:
         self._qadr = world._qadr
         self._cube = self._m.geom("cube").id
         self._walls = {self._m.geom(name).id for name in WALLS}
-        self._seeds = list(seeds)
-        self._wrist = _WristReach(model, base.geometry["holder_length"])
+        self._arm = _ArmGeometry(model, base.geometry["holder_length"])
 
     def solve(self, polar: float, azimuth: float, roll: Optional[float], gap: float, friction: float) -> Seat:
         """The seat of this set-up, with the base placed there (raises Unreachable)."""
         direction = opening_direction(polar, azimuth)
         seat = self.base.geometry["seat"]
         travel = self.base.travel + _PATH_BEYOND
-        reason = self._wrist.check(seat, direction, travel)
+        reason = self._arm.check(seat, direction, travel)
         if reason:
             raise Unreachable(reason)
         rolls = ROLLS if roll is None else (float(roll),)
         # Fixed seeds only (no warm start from the last solution): a set-up's seat then does not
         # depend on the set-ups before it, and episodes replay to the last digit.
-        seeds = self._facing(seat + self._wrist.offset * direction)
+        wrist = seat + self._arm.offset * direction
+        seeds = [self._arm.elbow_seed(wrist, swivel) for swivel in SWIVELS]
         collision = None
         for base_roll in rolls:
             for turn in (0.0, 90.0, 180.0, 270.0):
                 rotation = seat_rotation(direction, base_roll + turn)
                 self.base.place(seat, rotation, gap, friction)
-                for seed, locked in seeds:
-                    q = self.model.ik(seat, rotation, seed, locked=locked)
+                for seed in seeds:
+                    q = self.model.ik(seat, rotation, seed, locked=(0, 1))
                     if q is None:
                         continue
                     collision = (_singular(q) or self._collision(q)
@@ -95,19 +95,6 @@ class Seating:
                         return Seat(q, rotation, base_roll % 90.0)
         what = f"roll {roll}°" if roll is not None else f"any roll of {list(ROLLS)}°"
         raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")
-
-    def _facing(self, wrist) -> list:
-        """(seed, locked joints) pairs: the seeds turned about A1 to face the wrist point (the IK
-        then starts in the right half of the workspace), at each A3 posture, A3 locked."""
-        turn = math.atan2(float(wrist[1]), float(wrist[0]))
-        seeds = []
-        for posture in POSTURES:
-            for seed in self._seeds:
-                seed = seed.copy()
-                seed[0] = min(max(turn, self.model.q_min[0]), self.model.q_max[0])
-                seed[2] = posture
-                seeds.append((seed, (2,)))
-        return seeds
 
     def _path_blocked(self, q, seat, rotation, direction, travel) -> Optional[str]:
         for s in np.linspace(0.0, travel, _PATH_POINTS + 1)[1:]:
@@ -142,17 +129,20 @@ def _singular(q) -> Optional[str]:
     return None
 
 
-class _WristReach:
-    """A necessary condition, checked before any IK: joints 1-3 of the iiwa meet in the shoulder
-    point and joints 5-7 in the wrist point, and only A4 sets the distance between the two, so the
-    wrist must stay between the A4-limited fold and the stretched arm. The wrist sits on the cube's
-    axis (the holder and the last link are coaxial), whatever the roll: most unreachable
-    orientations fail here at no cost."""
+class _ArmGeometry:
+    """The iiwa's arm as two links between a spherical shoulder and a spherical wrist: joints 1-3
+    meet in the shoulder point, joints 5-7 in the wrist point, and only A4 sets their distance.
+
+    ``check`` is a necessary condition, before any IK: the wrist must stay between the A4-limited
+    fold and the stretched arm. The wrist sits on the cube's axis (the holder and the last link
+    are coaxial), whatever the roll, so most unreachable orientations fail here at no cost.
+    ``elbow_seed`` puts the elbow at a swivel angle about the shoulder-wrist line."""
 
     def __init__(self, model: RobotModel, holder_length: float) -> None:
         origins = _joint_origins(model)
         self.shoulder = origins[1]
         upper, fore = (float(np.linalg.norm(origins[i + 2] - origins[i])) for i in (1, 3))
+        self.upper, self.fore = upper, fore
         fold = math.pi - float(model.q_max[3])          # smallest interior angle at the elbow
         self.closest = math.sqrt(upper ** 2 + fore ** 2 - 2 * upper * fore * math.cos(fold))
         self.farthest = upper + fore
@@ -170,6 +160,24 @@ class _WristReach:
         if high > self.farthest:
             return f"the wrist would be {high:.3f} m from the shoulder (the arm reaches {self.farthest:.3f} m)"
         return None
+
+
+    def elbow_seed(self, wrist, swivel: float) -> np.ndarray:
+        """Joint angles with the elbow at ``swivel`` (rad, 0: as high as it goes) about the
+        shoulder-wrist line: A1 and A2 aim the upper arm at that elbow, A4 folds the forearm to the
+        wrist; A3 and the wrist are HOME's, for the IK to finish."""
+        reach = np.asarray(wrist, dtype=np.float64) - self.shoulder
+        r = min(max(float(np.linalg.norm(reach)), self.closest), self.farthest)
+        axis = reach / np.linalg.norm(reach)
+        up = np.array([0.0, 0.0, 1.0]) - axis[2] * axis
+        up = up / np.linalg.norm(up) if np.linalg.norm(up) > 1e-9 else np.array([1.0, 0.0, 0.0])
+        side = np.cross(axis, up)
+        opening = math.acos(min(1.0, (self.upper ** 2 + r ** 2 - self.fore ** 2) / (2 * self.upper * r)))
+        elbow = math.cos(opening) * axis + math.sin(opening) * (math.cos(swivel) * up + math.sin(swivel) * side)
+        fold = math.acos(max(-1.0, min(1.0, (self.upper ** 2 + self.fore ** 2 - r ** 2) / (2 * self.upper * self.fore))))
+        q = HOME.copy()
+        q[0], q[1], q[2], q[3] = math.atan2(elbow[1], elbow[0]), math.acos(max(-1.0, min(1.0, elbow[2]))), 0.0, fold - math.pi
+        return q
 
 
 def _joint_origins(model: RobotModel) -> list:

@@ -11,7 +11,8 @@ Importing this package registers ``libiiwa/Extraction-v0`` and ``libiiwa/HintedE
 import os
 import platform
 
-# MuJoCo picks its GL when first imported: without a display, EGL renders offscreen (rendering.py).
+# MuJoCo picks its GL when first imported: without a display, EGL renders offscreen (rendering.py;
+# cabinet_emulator does the same, for whichever of the two comes first).
 if platform.system() == "Linux" and not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 

@@ -1,8 +1,8 @@
 """Pictures of a simulated cell with MuJoCo's offscreen renderer.
 
 Headless machines need a GL that works without a display: MuJoCo picks it from ``MUJOCO_GL`` when it
-is first imported, so ``iiwa_envs`` sets ``MUJOCO_GL=egl`` (unless it is set already, or a display
-is there) before anything imports MuJoCo. EGL comes from Debian's ``libegl1`` and
+is first imported, so ``iiwa_envs`` and ``cabinet_emulator`` set ``MUJOCO_GL=egl`` (unless it is set
+already, or a display is there) before they import MuJoCo. EGL comes from Debian's ``libegl1`` and
 ``libegl-mesa0`` (software rendering with llvmpipe, no GPU needed); ``MUJOCO_GL=osmesa`` with
 ``libosmesa6`` works too.
 """

@@ -71,7 +71,7 @@ def test_spherical_angles_round_trip(polar, azimuth):
     direction = from_spherical(polar, azimuth)
     assert np.linalg.norm(direction) == pytest.approx(1.0)
     back = from_spherical(*spherical(direction))
-    np.testing.assert_allclose(back, direction, atol=1e-9)
+    np.testing.assert_allclose(back, direction, atol=1e-7)   # acos near a pole: ~sqrt(eps)
 
 
 @settings(max_examples=50)

@@ -12,7 +12,7 @@ import pytest
 from cabinet_emulator import Emulator
 from cabinet_emulator.model import HOME, RobotModel
 from cabinet_emulator.motion import Brake, JointLimits, JointReference
-from cabinet_emulator.seating import POSTURES, Seating, Unreachable
+from cabinet_emulator.seating import SWIVELS, Seating, Unreachable
 from cabinet_emulator.slotted_base import (
     EXTRACTION_DEFAULTS, WALLS, SlottedBase, cube_tool, opening_direction, seat_pose, seat_rotation,
 )
@@ -81,21 +81,21 @@ def test_a_seat_holds_the_cube_at_its_pose_within_limits_free_and_away_from_sing
 
 
 def test_the_wrist_reach_check_only_rejects_what_no_ik_reaches(scene):
-    """Where the cheap check says the wrist cannot get there, IK from 40 random seeds (and every
-    A3 posture) finds no seat within the joint limits either: the check never hides a reachable one."""
+    """Where the cheap check says the wrist cannot get there, IK from 40 random seeds (at every
+    elbow swivel too) finds no seat within the joint limits either: it never hides a reachable one."""
     world, base, seating = scene
     model, rng = seating.model, np.random.default_rng(0)
     rejected = [(polar, azimuth) for polar in (0, 10, 80, 90, 110) for azimuth in (-60, 0, 60)
-                if seating._wrist.check(EXTRACTION_DEFAULTS["seat"], opening_direction(polar, azimuth), 0.0)]
+                if seating._arm.check(EXTRACTION_DEFAULTS["seat"], opening_direction(polar, azimuth), 0.0)]
     assert len(rejected) >= 5
     for polar, azimuth in rejected:
         rotation = seat_rotation(opening_direction(polar, azimuth), 0.0)
-        for _ in range(40):
-            seed = rng.uniform(model.q_min, model.q_max)
-            for posture in POSTURES:
-                seed[2] = posture
-                q = model.ik(EXTRACTION_DEFAULTS["seat"], rotation, seed, max_iterations=60)
-                assert q is None or not model.within_limits(q), (polar, azimuth)
+        wrist = np.asarray(EXTRACTION_DEFAULTS["seat"]) + seating._arm.offset * opening_direction(polar, azimuth)
+        seeds = [rng.uniform(model.q_min, model.q_max) for _ in range(40)]
+        seeds += [seating._arm.elbow_seed(wrist, swivel) for swivel in SWIVELS]
+        for seed in seeds:
+            q = model.ik(EXTRACTION_DEFAULTS["seat"], rotation, seed, max_iterations=60)
+            assert q is None or not model.within_limits(q), (polar, azimuth)
 
 
 def test_unreachable_set_ups_say_why(scene):
@@ -104,6 +104,24 @@ def test_unreachable_set_ups_say_why(scene):
         seating.solve(90.0, 0.0, None, 0.25e-3, 0.5)
     with pytest.raises(Unreachable, match="the arm reaches"):     # opening up: the wrist too high
         seating.solve(0.0, 0.0, None, 0.25e-3, 0.5)
+
+
+def test_every_orientation_of_the_thesis_grid_that_passes_the_wrist_check_is_seated(scene):
+    """At the default seat (0.55 m high) the grid's unreachable orientations are exactly those the
+    wrist cannot reach: opening (nearly) upwards, or sideways straight at the robot. 488 of 703."""
+    _, _, seating = scene
+    seated = 0
+    for polar in range(0, 181, 10):
+        for azimuth in range(-90, 91, 5):
+            direction = opening_direction(polar, azimuth)
+            out_of_reach = seating._arm.check(EXTRACTION_DEFAULTS["seat"], direction, seating.base.travel + 0.02)
+            try:
+                seating.solve(polar, azimuth, None, 0.25e-3, 0.5)
+                seated += 1
+                assert out_of_reach is None
+            except Unreachable as reason:
+                assert out_of_reach == str(reason), (polar, azimuth, str(reason))
+    assert seated == 488
 
 
 def test_seats_do_not_depend_on_the_set_ups_solved_before(scene):
