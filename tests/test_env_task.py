@@ -82,7 +82,7 @@ def test_perturbed_hint_moves_each_angle_by_at_most_the_bound(polar, azimuth, bo
     assert np.linalg.norm(hint) == pytest.approx(1.0)
     # the hint's axis differs from the truth by at most the two angles combined
     angle = math.degrees(math.acos(min(1.0, abs(float(hint @ truth)))))
-    assert angle <= math.hypot(bound, bound) + 1e-6
+    assert angle <= math.hypot(bound, bound) + 1e-4   # degrees; acos near 1 resolves ~1e-6
 
 
 def test_perturbed_hint_senses_are_random_and_zero_bound_is_the_axis():
