@@ -30,7 +30,7 @@ from libiiwa.state import RobotState
 from libiiwa.transforms import quaternion_to_abc
 
 __all__ = [
-    "MessageError", "joint_names", "time_msg", "header", "joint_state", "pose_stamped", "wrench_stamped",
+    "MessageError", "joint_names", "time_msg", "seconds", "header", "joint_state", "pose_stamped", "wrench_stamped",
     "trajectory_point", "joint_command", "cartesian_command",
 ]
 
@@ -41,9 +41,16 @@ class MessageError(ValueError):
     """A command message that cannot be turned into a command; nothing was sent."""
 
 
-def joint_names(prefix: str = "") -> list:
-    """``[prefix + "iiwa_joint_1", …, prefix + "iiwa_joint_7"]``, in J1..J7 order."""
-    return [f"{prefix}iiwa_joint_{i}" for i in range(1, 8)]
+def joint_names(prefix: str = "", names: Union[str, Sequence[str]] = "") -> list:
+    """The 7 joint names in J1..J7 order: ``prefix`` + each of ``names`` (a sequence or a comma-separated
+    string; empty: ``iiwa_joint_1`` … ``iiwa_joint_7``), to match the robot description."""
+    given = [n.strip() for n in names.split(",")] if isinstance(names, str) else [str(n) for n in names]
+    given = [n for n in given if n]
+    if not given:
+        given = [f"iiwa_joint_{i}" for i in range(1, 8)]
+    if len(given) != 7 or len(set(given)) != 7:
+        raise ValueError(f"joint_names must be 7 distinct names, got {given}")
+    return [f"{prefix}{name}" for name in given]
 
 
 # -- header and time ---------------------------------------------------------------------------------
@@ -58,6 +65,15 @@ def time_msg(stamp: Stamp) -> dict:
     total = int(round(float(stamp) * 1e9))
     sec, nanosec = divmod(total, 1_000_000_000)
     return {"sec": int(sec), "nanosec": int(nanosec)}
+
+
+def seconds(stamp: Stamp) -> float:
+    """Seconds of a builtin_interfaces/Time or Duration (dict or (sec, nanosec)), or of a number."""
+    if isinstance(stamp, Mapping):
+        return int(stamp["sec"]) + int(stamp["nanosec"]) * 1e-9
+    if isinstance(stamp, tuple):
+        return int(stamp[0]) + int(stamp[1]) * 1e-9
+    return float(stamp)
 
 
 def header(stamp: Stamp, frame_id: str = "") -> dict:
@@ -101,12 +117,12 @@ def wrench_stamped(state: RobotState, stamp: Stamp, frame_id: str) -> dict:
     }
 
 
-def trajectory_point(positions=(), velocities=(), time_from_start: Stamp = 0.0) -> dict:
-    """trajectory_msgs/JointTrajectoryPoint (accelerations and effort left empty)."""
+def trajectory_point(positions=(), velocities=(), time_from_start: Stamp = 0.0, accelerations=()) -> dict:
+    """trajectory_msgs/JointTrajectoryPoint (effort left empty)."""
     return {
         "positions": _floats(positions),
         "velocities": _floats(velocities),
-        "accelerations": [],
+        "accelerations": _floats(accelerations),
         "effort": [],
         "time_from_start": time_msg(time_from_start),
     }

@@ -29,7 +29,7 @@ PACKAGE = "libiiwa_msgs"
 class Service:
     type: str                 # "libiiwa_msgs/srv/SetNumber", "std_srvs/srv/Empty", ...
     handler: Callable         # (bridge, request dict) → bool | dict
-    stops_robot: bool = False  # it moves or stops the arm: refused while a trajectory goal runs
+    blocked_by_goal: bool = False  # it moves or stops the arm, or changes what a goal set: refused while one runs
 
     @property
     def response_kind(self) -> str:
@@ -117,10 +117,16 @@ def _last_error(bridge, request) -> dict:
     return {"error_code": int(bridge.client.state().last_error)}
 
 
+def _joint_limit(kind: str):
+    # The bridge records them: velocity and acceleration also cap trajectories, and a goal restores them.
+    return lambda bridge, request: bridge.set_joint_limit(kind, request["data"])
+
+
 SERVICES: Dict[str, Service] = {
     # motion limits (SetNumber: fractions in (0, 1]; m/s, m/s², m/s³)
+    **{f"set_desired_joint_{kind}_rel": Service(_ours("SetNumber"), _joint_limit(kind), True)
+       for kind in ("velocity", "acceleration", "jerk")},
     **{name: Service(_ours("SetNumber"), _number(name)) for name in (
-        "set_desired_joint_velocity_rel", "set_desired_joint_acceleration_rel", "set_desired_joint_jerk_rel",
         "set_desired_cartesian_velocity", "set_desired_cartesian_acceleration", "set_desired_cartesian_jerk")},
     # Cartesian impedance
     "set_cartesian_stiffness": Service(_ours("SetXYZABCParam"), lambda bridge, r: bridge.client.set_cartesian_stiffness(

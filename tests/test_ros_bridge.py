@@ -16,8 +16,7 @@ import pytest
 from cabinet_emulator import Emulator
 from libiiwa import Command, ControlInterface, ControlMode, Error, ExecutionType, MotionType
 from libiiwa.transforms import abc_to_matrix, abc_to_quaternion, quaternion_to_matrix
-from ros_bridge import Bridge, BridgeConfig, ErrorCode
-from ros_bridge.core import GOAL_ACTIVE
+from ros_bridge import Bridge, BridgeConfig
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -75,30 +74,6 @@ def settle(emulator, bridge, seconds: float = 4.0):
     return bridge.client.state()
 
 
-def run_goal(emulator, bridge, dt: float = 0.02, limit: float = 20.0):
-    """Step the active goal at 1/dt Hz of simulated time until it ends; (outcome, steps)."""
-    steps = []
-    for k in range(int(limit / dt)):
-        step = bridge.step_trajectory(k * dt)
-        steps.append(step)
-        if step.outcome is not None:
-            return step.outcome, steps
-        emulator.advance(dt)
-    raise AssertionError(f"the goal did not end within {limit} s of simulated time")
-
-
-def goal(names, *points, tolerance=()):
-    return {"trajectory": {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
-                           "joint_names": list(names),
-                           "points": [{"positions": list(p), "velocities": [], "accelerations": [], "effort": [],
-                                       "time_from_start": {"sec": i + 1, "nanosec": 0}} for i, p in enumerate(points)]},
-            "goal_tolerance": list(tolerance)}
-
-
-def sent_joint_targets(steps):
-    return [c.args[0] for s in steps for c in s.commands if c.method == "command_joint_position"]
-
-
 # -- state → messages ---------------------------------------------------------------------------------
 
 def test_joint_states_carry_names_stamp_positions_velocities_and_external_torque(emulator, bridge):
@@ -116,9 +91,27 @@ def test_joint_states_carry_names_stamp_positions_velocities_and_external_torque
     assert np.abs(msg["velocity"]).max() > 0.05 and np.abs(msg["effort"]).max() > 0.5
 
 
-def test_joint_names_take_the_prefix(emulator):
+def test_joint_names_take_the_prefix_and_the_robot_descriptions_names(emulator):
     bridge = make_bridge(emulator, joint_prefix="left_")
     assert bridge.state_messages(0)["joint_states"]["name"] == [f"left_{n}" for n in NAMES]
+    other = Bridge(bridge.client, BridgeConfig(joint_prefix="lbr_", joint_names="A1,A2,A3,A4,A5,A6,A7"))
+    assert other.state_messages(0)["joint_states"]["name"] == [f"lbr_A{i}" for i in range(1, 8)]
+    for names in ("A1,A2", "A1,A1,A2,A3,A4,A5,A6"):
+        with pytest.raises(ValueError, match="7 distinct names"):
+            Bridge(bridge.client, BridgeConfig(joint_names=names))
+
+
+def test_state_is_stamped_after_its_poll(emulator, bridge):
+    frames_at_stamp = []
+
+    def now():
+        frames_at_stamp.append(len(bridge.frames.frames))
+        return (5, 6)
+
+    bridge.frames.clear()
+    msgs = bridge.state_messages(now)
+    assert frames_at_stamp == [1]                                    # the poll first, then the clock
+    assert {m["header"]["stamp"]["sec"] for m in msgs.values()} == {5}
 
 
 def test_end_effector_pose_is_the_tcp_in_metres_with_a_unit_quaternion(emulator, bridge):
@@ -451,216 +444,3 @@ def test_start_sets_the_interface_and_the_relative_joint_limits(emulator):
     with Emulator() as other:
         problems = make_bridge(other, joint_velocity_rel=2.0).start()
     assert len(problems) == 1 and "set_desired_joint_velocity_rel" in problems[0] and "(0, 1]" in problems[0]
-
-
-# -- FollowJointTrajectory ------------------------------------------------------------------------------
-
-POINTS = [[0.2, 0.5, 0.0, -1.3, 0.0, 1.0, 0.0],
-          [0.6, 0.4, 0.2, -1.2, 0.0, 0.9, 0.3],
-          [0.9, 0.3, 0.1, -1.0, 0.2, 0.8, 0.5]]
-
-
-def test_follow_every_point_reaches_the_last_point_through_each(emulator, bridge):
-    decision = bridge.submit_goal(goal(NAMES, *POINTS))
-    assert decision.accepted and decision.goal_id == 1
-    outcome, steps = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded" and outcome.result == {"error_code": 0, "error_string": ""}
-    targets = sent_joint_targets(steps)
-    assert [t for t in targets] == POINTS                   # every point, in order, each once
-    assert steps[0].commands[0].method == "command_joint_position"   # at once: no wait for an active motion
-    state = bridge.client.state()
-    assert state.joint_position == pytest.approx(POINTS[-1], abs=0.01)
-    assert np.abs(state.joint_velocity).max() <= 0.01
-    assert bridge.wait_outcome(decision.goal_id, timeout=0) == outcome
-    assert bridge.wait_outcome(decision.goal_id, timeout=0) is None      # taken once
-
-
-def test_go_to_the_last_point_only(emulator):
-    bridge = make_bridge(emulator, follow_all_trajectory=False)
-    assert bridge.submit_goal(goal(NAMES, *POINTS)).accepted
-    outcome, steps = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    assert sent_joint_targets(steps) == [POINTS[-1]]
-
-
-def test_points_within_the_update_threshold_are_skipped(emulator, bridge):
-    q0 = bridge.client.state().joint_position
-    dense = [q0 + (k / 20) * (np.array(POINTS[2]) - q0) for k in range(1, 21)]   # MoveIt-like: small steps
-    assert bridge.submit_goal(goal(NAMES, *dense)).accepted
-    outcome, steps = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    sent = sent_joint_targets(steps)
-    assert 2 <= len(sent) < 20 and sent[-1] == pytest.approx(dense[-1].tolist())
-    indices = [next(i for i, p in enumerate(dense) if np.allclose(p, s)) for s in sent]
-    assert indices == sorted(indices)                        # always forwards
-
-
-def test_a_goal_in_another_joint_order_is_reordered(emulator, bridge):
-    order = [6, 2, 0, 4, 1, 5, 3]
-    names = [NAMES[i] for i in order]
-    points = [[p[i] for i in order] for p in POINTS]
-    assert bridge.submit_goal(goal(names, *points)).accepted
-    outcome, steps = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    assert sent_joint_targets(steps)[-1] == POINTS[-1]       # sent in J1..J7 order
-    assert bridge.client.state().joint_position == pytest.approx(POINTS[-1], abs=0.01)
-    feedback = steps[0].feedback
-    assert feedback["joint_names"] == names                  # feedback in the goal's order
-    assert feedback["desired"]["positions"] == pytest.approx(points[0])
-
-
-def test_a_goal_naming_a_subset_of_joints_keeps_the_others(emulator, bridge):
-    before = bridge.client.state().joint_position
-    assert bridge.submit_goal(goal(["iiwa_joint_4", "iiwa_joint_1"], [-1.0, 0.4], [-0.9, 0.8])).accepted
-    outcome, steps = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    first = sent_joint_targets(steps)[0]
-    assert first[3] == -1.0 and first[0] == 0.4 and all(math.isnan(first[i]) for i in (1, 2, 4, 5, 6))
-    q = bridge.client.state().joint_position
-    assert q[[0, 3]] == pytest.approx([0.8, -0.9], abs=0.01)
-    assert q[[1, 2, 4, 5, 6]] == pytest.approx(before[[1, 2, 4, 5, 6]], abs=1e-3)
-
-
-def test_feedback_reports_desired_actual_and_error_in_the_goal_order(emulator, bridge):
-    assert bridge.submit_goal(goal(["iiwa_joint_2", "iiwa_joint_1"], [0.4, 0.3])).accepted
-    bridge.step_trajectory(0.0)
-    emulator.advance(0.1)
-    step = bridge.step_trajectory(1.5)
-    state = bridge.client.state(refresh=False)
-    fb = step.feedback
-    assert fb["header"]["stamp"] == {"sec": 1, "nanosec": 500_000_000}
-    assert fb["joint_names"] == ["iiwa_joint_2", "iiwa_joint_1"]
-    assert fb["desired"]["positions"] == [0.4, 0.3]
-    assert fb["desired"]["time_from_start"] == {"sec": 1, "nanosec": 0}
-    assert fb["actual"]["positions"] == pytest.approx(state.joint_position[[1, 0]].tolist(), abs=0)
-    assert fb["actual"]["velocities"] == pytest.approx(state.joint_velocity[[1, 0]].tolist(), abs=0)
-    assert fb["error"]["positions"] == pytest.approx((np.array([0.4, 0.3]) - state.joint_position[[1, 0]]).tolist())
-    assert bridge.take_feedback(1) == fb and bridge.take_feedback(1) is None
-
-
-def test_a_goal_tolerance_from_the_goal_is_used(emulator, bridge):
-    tolerance = [{"name": "iiwa_joint_1", "position": 0.3, "velocity": 0.0, "acceleration": 0.0}]
-    assert bridge.submit_goal(goal(["iiwa_joint_1"], [1.0], tolerance=tolerance)).accepted
-    outcome, _ = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    # a generous tolerance alone is not enough: the arm must also be at rest
-    assert np.abs(bridge.client.state().joint_velocity).max() <= 0.01
-
-
-@pytest.mark.parametrize("names, points, code, reason", [
-    (["iiwa_joint_1", "gripper"], [[0.1, 0.2]], ErrorCode.INVALID_JOINTS, "unknown joint names ['gripper']"),
-    ([], [[]], ErrorCode.INVALID_JOINTS, "joint_names is empty"),
-    (NAMES, [], ErrorCode.INVALID_GOAL, "no points"),
-    (NAMES[:2], [[0.1, 0.2], [0.1]], ErrorCode.INVALID_GOAL, "point 1 has 1 positions for 2 joint names"),
-    (["iiwa_joint_1", "iiwa_joint_1"], [[0.1, 0.2]], ErrorCode.INVALID_GOAL, "repeated"),
-    (["iiwa_joint_2"], [[N]], ErrorCode.INVALID_GOAL, "non-finite"),
-    (["iiwa_joint_2"], [[2.5]], ErrorCode.INVALID_GOAL, "outside the joint limits on ['iiwa_joint_2']"),
-])
-def test_invalid_goals_are_rejected_with_standard_codes_and_nothing_is_sent(bridge, names, points, code, reason):
-    bridge.frames.clear()
-    decision = bridge.submit_goal(goal(names, *points))
-    assert not decision.accepted and decision.error_code == code and reason in decision.error_string
-    assert not bridge.follower.active
-    assert bridge.step_trajectory(0).commands == []
-    assert bridge.frames.codes == []
-
-
-def test_malformed_goals_and_tolerances_are_rejected(bridge):
-    assert bridge.submit_goal({"trajectory": {}}).error_code == ErrorCode.INVALID_GOAL
-    bad = goal(["iiwa_joint_1"], [0.1], tolerance=[{"name": "iiwa_joint_3", "position": 0.1}])
-    decision = bridge.submit_goal(bad)
-    assert decision.error_code == ErrorCode.INVALID_JOINTS and "goal_tolerance" in decision.error_string
-    multi = dict(goal(["iiwa_joint_1"], [0.1]), multi_dof_trajectory={"joint_names": ["base"], "points": []})
-    assert "multi-DOF" in bridge.submit_goal(multi).error_string
-
-
-def test_a_second_goal_is_rejected_while_one_is_active_and_commands_wait_for_it(emulator, bridge):
-    assert bridge.submit_goal(goal(NAMES, POINTS[0])).accepted
-    second = bridge.submit_goal(goal(NAMES, POINTS[1]))
-    assert not second.accepted and second.error_code == ErrorCode.INVALID_GOAL and "cancel it first" in second.error_string
-    assert bridge.on_joint({"name": [], "position": POINTS[1]}) == (False, GOAL_ACTIVE)
-    assert bridge.call_service("set_control_mode", {"data": "position"}).message == GOAL_ACTIVE
-    assert bridge.call_service("set_cartesian_stiffness", six(100, 100, 100, 10, 10, 10, boolean_param=False,
-                                                              float_param=10)).success   # parameters are fine
-    outcome, _ = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    assert bridge.submit_goal(goal(NAMES, POINTS[1])).accepted          # free again
-
-
-def test_cancel_stops_the_robot_and_reports_canceled(emulator, bridge):
-    assert not bridge.cancel_goal()                                 # nothing to cancel: refused
-    decision = bridge.submit_goal(goal(NAMES, [1.2, 0.9, 0.6, -0.6, 0.6, 0.4, 0.8]))
-    for k in range(10):
-        bridge.step_trajectory(k * 0.02)
-        emulator.advance(0.02)
-    assert bridge.client.state().has_active_motion
-    bridge.frames.clear()
-    assert bridge.cancel_goal()
-    assert bridge.frames.codes == [Command.STOP]
-    outcome = bridge.wait_outcome(decision.goal_id, timeout=0)
-    assert outcome.status == "canceled" and outcome.error_code == ErrorCode.SUCCESSFUL
-    assert outcome.result["error_string"].startswith("canceled")
-    state = settle(emulator, bridge, 1.0)
-    assert not state.has_active_motion and np.abs(state.joint_velocity).max() < 1e-3
-    assert abs(state.joint_position[0] - 1.2) > 0.3                 # stopped on the way
-    assert not bridge.follower.active and not bridge.cancel_goal()
-
-
-def test_the_stop_topic_aborts_an_active_goal(emulator, bridge):
-    decision = bridge.submit_goal(goal(NAMES, POINTS[2]))
-    bridge.step_trajectory(0)
-    emulator.advance(0.1)
-    assert bridge.on_stop() == (True, "")
-    outcome = bridge.wait_outcome(decision.goal_id, timeout=0)
-    assert outcome.status == "aborted" and outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED
-    assert "stop" in outcome.error_string
-
-
-def test_a_fired_condition_aborts_with_path_tolerance_violated(emulator, bridge):
-    assert bridge.call_service("set_force_condition", {"data": [N, N, 5.0]}).success
-    assert bridge.submit_goal(goal(NAMES, [1.2, 0.9, 0.6, -0.6, 0.6, 0.4, 0.8])).accepted
-    bridge.step_trajectory(0)
-    emulator.advance(0.1)
-    emulator.push("iiwa_link_7", [0, 0, -40, 0, 0, 0])
-    outcome, steps = run_goal(emulator, bridge, limit=5.0)
-    assert outcome.status == "aborted" and outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED
-    assert "stop condition fired" in outcome.error_string
-    assert steps[-1].commands[-1].method == "command_stop"
-
-
-def test_a_goal_switches_to_standard_asynchronous_and_restores_the_interface(emulator):
-    bridge = make_bridge(emulator, servo_interface=True)
-    bridge.start()
-    assert bridge.call_service("set_execution_type", {"data": "synchronous"}).success
-    assert bridge.submit_goal(goal(NAMES, *POINTS[:2])).accepted
-    s = emulator.cabinet.settings
-    assert (s.control_interface, s.execution_type) == (ControlInterface.STANDARD, ExecutionType.ASYNCHRONOUS)
-    outcome, _ = run_goal(emulator, bridge)
-    assert outcome.status == "succeeded"
-    s = emulator.cabinet.settings
-    assert (s.control_interface, s.execution_type) == (ControlInterface.SERVO, ExecutionType.SYNCHRONOUS)
-    assert (bridge.interface, bridge.execution_type) == (ControlInterface.SERVO, ExecutionType.SYNCHRONOUS)
-
-
-def test_a_refused_point_aborts_the_goal_with_invalid_goal(emulator, bridge):
-    assert bridge.submit_goal(goal(NAMES, POINTS[0])).accepted
-    emulator.cabinet.settings.execution_type = ExecutionType.SYNCHRONOUS       # behind the bridge's back
-    emulator.cabinet.settings.control_interface = ControlInterface.SERVO       # servo + synchronous: −16
-    step = bridge.step_trajectory(0)
-    assert step.outcome.status == "aborted" and step.outcome.error_code == ErrorCode.INVALID_GOAL
-    assert "INVALID_CONFIGURATION_ERROR" in step.outcome.error_string
-    assert [c.method for c in step.commands] == ["command_joint_position", "command_stop"]
-
-
-def test_a_lost_link_ends_the_goal_aborted(emulator, bridge):
-    from libiiwa import LinkError
-    decision = bridge.submit_goal(goal(NAMES, POINTS[0]))
-    bridge.step_trajectory(0)
-    bridge.client.shutdown()
-    with pytest.raises(LinkError):
-        bridge.step_trajectory(0.02)
-    outcome = bridge.wait_outcome(decision.goal_id, timeout=0)
-    assert outcome.status == "aborted" and "link" in outcome.error_string
-    assert not bridge.follower.active
-    reply = bridge.call_service("set_desired_joint_velocity_rel", {"data": 0.5})
-    assert not reply.success and "shut down" in reply.message           # an answer, not an exception

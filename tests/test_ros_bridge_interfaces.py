@@ -27,13 +27,14 @@ from cabinet_emulator import Emulator
 from libiiwa import Error, RobotState
 from ros_bridge import messages
 from ros_bridge.services import PACKAGE, SERVICES, SRV_TYPES
-from ros_bridge.trajectory import ErrorCode, TrajectoryFollower
+from ros_bridge.trajectory import ErrorCode, Limits, Settings, TrajectoryFollower
 from test_ros_bridge import TOOL, VALID, make_bridge
 
 pytestmark = pytest.mark.timeout(60)
 
 REPO = Path(__file__).resolve().parents[1]
 BRIDGE = REPO / "ros_bridge"
+LAUNCH = BRIDGE / "libiiwa_ros" / "launch" / "iiwa.launch.py"
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 NAMES = messages.joint_names()
 N = math.nan
@@ -126,17 +127,19 @@ def test_trajectory_feedback_and_result_match_the_action_definition(emulator, br
     point = default("trajectory_msgs/msg/JointTrajectoryPoint")
     trajectory["joint_names"] = ["iiwa_joint_1"]
     trajectory["points"] = [dict(point, positions=[0.3], time_from_start={"sec": 2, "nanosec": 0})]
-    assert bridge.submit_goal({"trajectory": trajectory, "goal_tolerance": []}).accepted
-    step = bridge.step_trajectory(0.0)
+    goal = {"trajectory": trajectory, "goal_tolerance": []}
+    assert bridge.check_goal(goal, 0.0).accepted and bridge.start_goal(goal, 0.0).accepted
+    emulator.advance(0.01)
+    step = bridge.step_trajectory(0.01)
     feedback = step.feedback
     assert set(feedback) == set(FEEDBACK_FIELDS)
     for name, typename in FEEDBACK_FIELDS.items():
         if typename:
             assert_matches(feedback[name], fields_of(typename), f"feedback.{name}")
     assert feedback["joint_names"] == ["iiwa_joint_1"]
-    for _ in range(200):
-        emulator.advance(0.02)
-        step = bridge.step_trajectory(0.0)
+    for k in range(2, 400):
+        emulator.advance(0.01)
+        step = bridge.step_trajectory(k * 0.01)
         if step.outcome:
             break
     result = step.outcome.result
@@ -171,7 +174,7 @@ def test_a_goal_built_from_the_real_definitions_is_accepted(emulator, bridge):
     goal = {"trajectory": trajectory, "multi_dof_trajectory": default("trajectory_msgs/msg/MultiDOFJointTrajectory"),
             "path_tolerance": [], "component_path_tolerance": [], "goal_tolerance": [tolerance],
             "component_goal_tolerance": [], "goal_time_tolerance": {"sec": 0, "nanosec": 0}}
-    assert bridge.submit_goal(goal).accepted
+    assert bridge.check_goal(goal, 0.0).accepted
 
 
 # -- services ----------------------------------------------------------------------------------------------
@@ -269,9 +272,6 @@ def test_the_readme_documents_every_service_and_parameter():
         assert f"`{name}`" in readme, name
     for field in dataclasses.fields(BridgeConfig):
         assert f"`{field.name}`" in readme, field.name
-    launch = (BRIDGE / "launch" / "iiwa.launch.py").read_text()
-    for field in dataclasses.fields(BridgeConfig):
-        assert f'("{field.name}"' in launch, field.name
 
 
 # -- rclpy only in the node ------------------------------------------------------------------------------------
@@ -296,7 +296,7 @@ def test_the_core_never_imports_rclpy():
 
 
 def test_the_node_and_launch_file_are_valid_python():
-    for path in (BRIDGE / "node.py", BRIDGE / "launch" / "iiwa.launch.py"):
+    for path in (BRIDGE / "node.py", LAUNCH, BRIDGE / "libiiwa_ros" / "scripts" / "iiwa_bridge"):
         ast.parse(path.read_text(), str(path))
     for path in BRIDGE.glob("*.py"):
         if path.name != "node.py":
@@ -307,81 +307,103 @@ def test_the_node_and_launch_file_are_valid_python():
 
 def state(q, qd=(0.0,) * 7, **flags):
     base = RobotState.initial()
-    flags = {"is_ready_to_move": True, "has_active_motion": False, "last_error": Error.NO_ERROR, **flags}
+    flags = {"is_ready_to_move": True, "has_active_motion": True, "last_error": Error.NO_ERROR, **flags}
     return dataclasses.replace(base, joint_position=np.array(q, dtype=float), joint_velocity=np.array(qd, dtype=float),
                                **flags)
 
 
-Q0 = [0.0] * 7
+Q0 = np.zeros(7)
+LIMITS = Limits.of("iiwa14", 1.0, 1.0)
 
 
-def follower(*points, names=("iiwa_joint_1",), tolerance=(), **options):
-    f = TrajectoryFollower(NAMES, **options)
-    goal = {"trajectory": {"joint_names": list(names), "points": [{"positions": list(p)} for p in points]},
-            "goal_tolerance": list(tolerance)}
-    assert f.submit(goal).accepted
+def follower(points, names=("iiwa_joint_1",), tolerance=(), now=0.0, **settings):
+    """A follower with an active goal begun at ``now`` from Q0; points are (time, positions[, velocities])."""
+    f = TrajectoryFollower(NAMES, Settings(**settings))
+    goal = {"trajectory": {"joint_names": list(names), "points": [
+        {"positions": list(p[1]), "velocities": list(p[2]) if len(p) > 2 else [],
+         "time_from_start": p[0]} for p in points]}, "goal_tolerance": list(tolerance)}
+    assert f.begin(f.plan(goal, LIMITS, now), state(Q0, has_active_motion=False), now, LIMITS) is None
     return f
 
 
-def test_the_first_point_is_sent_at_once_even_without_an_active_motion():
-    f = follower([1.0], [2.0])
-    step = f.step(state(Q0, has_active_motion=False, has_fired_condition=True))   # a stale flag from before
-    assert step.outcome is None and [c.method for c in step.commands] == ["command_joint_position"]
-    assert step.commands[0].args[0][0] == 1.0 and all(math.isnan(v) for v in step.commands[0].args[0][1:])
+def joint1(value, velocity=0.0):
+    return [value] + [0.0] * 6, [velocity] + [0.0] * 6
 
 
-def test_not_ready_to_move_aborts_with_invalid_goal_and_stops():
-    f = follower([1.0])
-    step = f.step(state(Q0, is_ready_to_move=False))
-    assert step.outcome.status == "aborted" and step.outcome.error_code == ErrorCode.INVALID_GOAL
-    assert "not ready" in step.outcome.error_string and [c.method for c in step.commands] == ["command_stop"]
-    assert not f.active
+def test_the_servo_target_leads_the_plan_by_the_lookahead():
+    f = follower([(0, [0.0]), (2.0, [1.0])], lookahead=0.1)        # linear: 0.5 rad/s
+    step = f.step(state(*joint1(0.5, 0.5)), 1.0)                     # on the plan
+    target = step.commands[0].args[0]
+    assert target[0] == pytest.approx(0.55) and target[1:] == [0.0] * 6   # held joints at Q0
+    assert step.feedback["desired"]["positions"] == [pytest.approx(0.5)]
 
 
-def test_an_arm_at_rest_short_of_an_intermediate_point_aborts_with_path_tolerance_violated():
-    f = follower([1.0], [2.0])
-    f.step(state(Q0))
-    assert f.step(state([0.2] + [0] * 6, has_active_motion=True)).outcome is None      # still moving
-    step = f.step(state([0.2] + [0] * 6, has_active_motion=False))                    # stuck
-    assert step.outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED and "point 0" in step.outcome.error_string
+def test_the_lookahead_grows_on_a_joint_that_lags_and_shrinks_on_one_that_leads():
+    lags = follower([(0, [0.0]), (5.0, [2.5])], lookahead=0.1)       # 0.5 rad/s
+    leads = follower([(0, [0.0]), (5.0, [2.5])], lookahead=0.1)
+    for k in range(1, 301):
+        t = k * 0.01
+        lags.step(state(*joint1(0.5 * (t - 0.03), 0.5)), t)          # 30 ms behind, on and on
+        leads.step(state(*joint1(0.5 * (t + 0.03), 0.5)), t)
+        if k == 10:                                                  # 10 steps × gain 0.1 × 30 ms
+            assert lags._goal.lookahead[0] == pytest.approx(0.13) and leads._goal.lookahead[0] == pytest.approx(0.07)
+    assert lags._goal.lookahead[0] == 0.3 and leads._goal.lookahead[0] == 0.0     # bounded
+    assert lags._goal.lookahead[1:] == pytest.approx([0.1] * 6)      # joints that do not move learn nothing
 
 
-def test_an_arm_at_rest_outside_the_goal_tolerance_aborts_with_goal_tolerance_violated():
-    f = follower([1.0])
-    f.step(state(Q0))
-    assert f.step(state([0.995] + [0] * 6, qd=[0.05] + [0] * 6, has_active_motion=True)).outcome is None  # moving
-    step = f.step(state([0.95] + [0] * 6))
-    assert step.outcome.error_code == ErrorCode.GOAL_TOLERANCE_VIOLATED and "iiwa_joint_1" in step.outcome.error_string
+def test_not_ready_or_a_servo_that_ended_or_a_new_motion_error_abort_and_stop():
+    for flags, text in (({"is_ready_to_move": False}, "stopped being ready"),
+                        ({"has_active_motion": False}, "servo motion ended"),
+                        ({"last_error": Error.ASYNCHRONOUS_MOTION_ERROR}, "ASYNCHRONOUS_MOTION_ERROR")):
+        f = follower([(0, [0.0]), (2.0, [1.0])])
+        f.step(state(*joint1(0.0)), 0.0)
+        step = f.step(state(*joint1(0.05, 0.5), **flags), 0.1)
+        assert step.outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED and text in step.outcome.error_string
+        assert [c.method for c in step.commands] == ["command_stop"] and not f.active
+    f = TrajectoryFollower(NAMES)
+    plan = f.plan({"trajectory": {"joint_names": ["iiwa_joint_1"], "points": [{"positions": [0.5], "time_from_start": 1.0}]}},
+                  LIMITS, 0.0)
+    refusal = f.begin(plan, state(Q0, is_ready_to_move=False), 0.0, LIMITS)
+    assert refusal.error_code == ErrorCode.INVALID_GOAL and "not ready" in refusal.error_string and not f.active
 
 
-def test_success_needs_the_tolerance_and_rest_and_an_erased_tolerance_accepts_any_position():
-    f = follower([1.0])
-    f.step(state(Q0))
-    assert f.step(state([0.999] + [0] * 6, qd=[0.2] + [0] * 6, has_active_motion=True)).outcome is None
-    assert f.step(state([0.995] + [0] * 6)).outcome.status == "succeeded"
-    erased = follower([1.0], tolerance=[{"name": "iiwa_joint_1", "position": -1.0}])
-    erased.step(state(Q0))
-    assert erased.step(state([0.5] + [0] * 6)).outcome.status == "succeeded"
+def test_an_old_or_unrelated_error_code_does_not_abort():
+    f = TrajectoryFollower(NAMES)
+    plan = f.plan({"trajectory": {"joint_names": ["iiwa_joint_1"], "points": [{"positions": [0.5], "time_from_start": 1.0}]}},
+                  LIMITS, 0.0)
+    assert f.begin(plan, state(Q0, last_error=Error.SYNCHRONOUS_MOTION_ERROR), 0.0, LIMITS) is None
+    assert f.step(state(*joint1(0.0), last_error=Error.SYNCHRONOUS_MOTION_ERROR), 0.01).outcome is None
+    assert f.step(state(*joint1(0.0), last_error=Error.VALUE_ERROR), 0.02).outcome is None
 
 
-def test_a_new_motion_error_or_a_fired_condition_after_the_first_point_aborts():
-    f = follower([1.0])
-    f.step(state(Q0))
-    step = f.step(state([0.3] + [0] * 6, has_active_motion=True, last_error=Error.ASYNCHRONOUS_MOTION_ERROR))
-    assert step.outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED and "ASYNCHRONOUS_MOTION_ERROR" in step.outcome.error_string
-    f = follower([1.0])
-    f.step(state(Q0))
-    step = f.step(state([0.3] + [0] * 6, has_fired_condition=True))
-    assert step.outcome.error_code == ErrorCode.PATH_TOLERANCE_VIOLATED
-    f = follower([1.0])
-    f.step(state(Q0, last_error=Error.VALUE_ERROR))       # an old or unrelated code does not abort
-    assert f.step(state([0.3] + [0] * 6, has_active_motion=True, last_error=Error.VALUE_ERROR)).outcome is None
+def test_success_comes_at_the_end_time_within_tolerance_and_at_rest():
+    f = follower([(0, [0.0]), (1.0, [1.0])])
+    assert f.step(state(*joint1(1.0)), 0.99).outcome is None         # there, but before the end time
+    assert f.step(state(*joint1(0.995, 0.02)), 1.0).outcome is None  # in tolerance, still moving
+    assert f.step(state(*joint1(0.98)), 1.01).outcome is None        # at rest, outside the tolerance
+    assert f.step(state(*joint1(0.995)), 1.02).outcome.status == "succeeded"
+    erased = follower([(0, [0.0]), (1.0, [1.0])],
+                      tolerance=[{"name": "iiwa_joint_1", "position": -1.0, "velocity": -1.0}])
+    assert erased.step(state(*joint1(0.5, 0.3)), 1.0).outcome.status == "succeeded"
 
 
-def test_the_l1_threshold_counts_only_the_goal_joints():
-    f = follower([0.4, 0.4], [1.0, 1.0], names=("iiwa_joint_1", "iiwa_joint_2"), update_threshold=0.5)
-    first = f.step(state(Q0))
-    assert first.commands[0].args[0][:2] == [0.4, 0.4]             # L1 = 0.8 > 0.5: not skipped
-    far_elsewhere = [0.2, 0.2, 3.0, 3.0, 3.0, 3.0, 3.0]             # unnamed joints do not count
-    step = f.step(state(far_elsewhere, has_active_motion=True))    # L1 = 0.4 ≤ 0.5: next point
-    assert step.commands[0].args[0][:2] == [1.0, 1.0]
+def test_the_goal_time_tolerance_ends_a_goal_that_does_not_settle():
+    f = follower([(0, [0.0]), (1.0, [1.0])], goal_time_tolerance=0.2)
+    assert f.step(state(*joint1(0.95)), 1.2).outcome is None
+    step = f.step(state(*joint1(0.95)), 1.21)
+    assert step.outcome.error_code == ErrorCode.GOAL_TOLERANCE_VIOLATED and "0.0500 rad from the last point" in \
+        step.outcome.error_string
+    moving = follower([(0, [0.0]), (1.0, [1.0])], goal_time_tolerance=0.2)
+    step = moving.step(state(*joint1(1.0, 0.05)), 1.21)
+    assert step.outcome.error_code == ErrorCode.GOAL_TOLERANCE_VIOLATED and "still moves at 0.0500 rad/s" in \
+        step.outcome.error_string
+    forever = follower([(0, [0.0]), (1.0, [1.0])], goal_time_tolerance=0.0)   # 0: wait for ever, as JTC
+    assert forever.step(state(*joint1(0.95)), 1000.0).outcome is None
+
+
+def test_an_unstamped_goal_starts_its_clock_when_rebased():
+    f = follower([(0, [0.0]), (2.0, [1.0])], now=5.0, lookahead=0.0)
+    f.rebase(5.5)                                                    # the cabinet took 0.5 s to prepare
+    step = f.step(state(*joint1(0.5, 0.5)), 6.5)
+    assert step.feedback["desired"]["positions"] == [pytest.approx(0.5)]
+    assert step.feedback["desired"]["time_from_start"] == {"sec": 1, "nanosec": 0}

@@ -1,318 +1,189 @@
-"""ros_bridge.node driven through a small stand-in for rclpy, against an in-process emulator.
+"""ros_bridge.node driven through a stand-in for rclpy (tests/rclpy_standin.py), against an in-process
+emulator with the manual clock.
 
-rclpy cannot be installed here, so these tests replace the few rclpy entry points the node uses
-(Node, ActionServer, QoS, executor) with recording fakes, and build message classes from rosbags'
-ROS 2 Humble definitions (plus our .srv files and the FollowJointTrajectory subset the node fills).
-They prove the glue is consistent with the core and the message layouts — not that it runs on a
-real rclpy.
+rclpy cannot be installed here. The stand-in reproduces the rclpy behaviour the node depends on —
+executor threads, callback groups, timers in simulated time, the action server's goal / accept /
+execute / cancel order, shutdown by a signal — as read from rclpy's sources; these tests prove the
+glue is right under that model, not that it runs on a real rclpy.
 """
 
 from __future__ import annotations
 
 import array
-import enum
+import dataclasses
 import importlib
+import importlib.util
+import os
+import subprocess
 import sys
-import threading
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
-from rosbags.interfaces import Nodetype
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
+import rclpy_standin as ros
 from cabinet_emulator import Emulator
 from libiiwa import ControlMode
+from ros_bridge.core import BridgeConfig
 from ros_bridge.services import SERVICES
+from rclpy_standin import WORLD, message_class
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(120)
 
-SRV_DIR = Path(__file__).resolve().parents[1] / "ros_bridge" / "libiiwa_msgs" / "srv"
-STORE = get_typestore(Stores.ROS2_HUMBLE)
-
-# The parts of control_msgs (Humble) the node touches.
-CONTROL_MSGS = {
-    "control_msgs/msg/JointTolerance": "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration\n",
-    "control_msgs/msg/FollowJointTrajectoryGoal":
-        "trajectory_msgs/JointTrajectory trajectory\ncontrol_msgs/JointTolerance[] path_tolerance\n"
-        "control_msgs/JointTolerance[] goal_tolerance\nbuiltin_interfaces/Duration goal_time_tolerance\n",
-    "control_msgs/msg/FollowJointTrajectoryResult": "int32 error_code\nstring error_string\n",
-    "control_msgs/msg/FollowJointTrajectoryFeedback":
-        "std_msgs/Header header\nstring[] joint_names\ntrajectory_msgs/JointTrajectoryPoint desired\n"
-        "trajectory_msgs/JointTrajectoryPoint actual\ntrajectory_msgs/JointTrajectoryPoint error\n",
-}
-EXTRA = {}
-for _name, _text in CONTROL_MSGS.items():
-    EXTRA.update({_name: fields for fields in (v[1] for v in get_types_from_msg(_text, _name).values())})
-for _path in SRV_DIR.glob("*.srv"):
-    _request, _response = _path.read_text().split("---")
-    for _part, _text in (("Request", _request), ("Response", _response)):
-        _name = f"libiiwa_msgs/msg/{_path.stem}_{_part}"
-        EXTRA.update({_name: v[1] for v in get_types_from_msg(_text, _name).values()})
-EXTRA.update({"std_srvs/msg/Empty_Request": [], "std_srvs/msg/Empty_Response": [],
-              "std_srvs/msg/Trigger_Request": [], "std_msgs/msg/Empty": [],
-              "std_srvs/msg/SetBool_Request": [("data", (Nodetype.BASE, ("bool", 0)))]})
-EXTRA["std_srvs/msg/SetBool_Response"] = EXTRA["std_srvs/msg/Trigger_Response"] = [
-    ("success", (Nodetype.BASE, ("bool", 0))), ("message", (Nodetype.BASE, ("string", 0)))]
-
-
-def fields_of(typename):
-    if typename in EXTRA:
-        return EXTRA[typename]
-    return STORE.fielddefs[typename][1]
-
-
-_CLASSES = {}
-
-
-def message_class(typename):
-    """A class shaped like rclpy's generated messages: defaults, get_fields_and_field_types()."""
-    if typename in _CLASSES:
-        return _CLASSES[typename]
-    fields = fields_of(typename)
-
-    def __init__(self):
-        for name, (nodetype, detail) in fields:
-            if nodetype == Nodetype.BASE:
-                value = {"string": "", "bool": False, "float64": 0.0, "float32": 0.0}.get(detail[0], 0)
-            elif nodetype == Nodetype.NAME:
-                value = message_class(detail)()
-            elif detail[0][0] == Nodetype.BASE and detail[0][1][0] == "float64":
-                value = array.array("d")
-            else:
-                value = []
-            setattr(self, name, value)
-
-    cls = type(typename.rsplit("/", 1)[-1], (), {
-        "__init__": __init__, "__repr__": lambda self: f"{typename}({vars(self)})",
-        "get_fields_and_field_types": classmethod(lambda c: {name: "?" for name, _ in fields})})
-    _CLASSES[typename] = cls
-    return cls
-
-
-def service_class(package, name):
-    return type(name, (), {"Request": message_class(f"{package}/msg/{name}_Request"),
-                           "Response": message_class(f"{package}/msg/{name}_Response")})
-
-
-# -- the rclpy stand-in ---------------------------------------------------------------------------------
-
-class Logger:
-    def __init__(self):
-        self.lines = []
-
-    def _log(self, level):
-        return lambda text, **options: self.lines.append((level, text))
-
-    def __getattr__(self, level):
-        if level in ("info", "warning", "error", "debug"):
-            return self._log(level)
-        raise AttributeError(level)
-
-
-class Publisher:
-    def __init__(self, msg_type, topic):
-        self.msg_type, self.topic, self.messages = msg_type, topic, []
-
-    def publish(self, message):
-        self.messages.append(message)
-
-
-class Parameter:
-    def __init__(self, value):
-        self.value = value
-
-
-class Node:
-    overrides = {}
-
-    def __init__(self, name):
-        self.name = name
-        self.logger = Logger()
-        self.parameters, self.publishers, self.subscriptions, self.services, self.timers = {}, {}, {}, {}, []
-        self.action_servers = []
-        self.destroyed = False
-
-    def declare_parameter(self, name, value, descriptor=None):
-        assert descriptor is not None and descriptor.dynamic_typing
-        self.parameters[name] = Parameter(self.overrides.get(name, value))
-        return self.parameters[name]
-
-    def get_parameter(self, name):
-        return self.parameters[name]
-
-    def get_logger(self):
-        return self.logger
-
-    def get_clock(self):
-        return types.SimpleNamespace(now=lambda: types.SimpleNamespace(seconds_nanoseconds=lambda: (1, 2)))
-
-    def create_publisher(self, msg_type, topic, qos):
-        self.publishers[topic] = Publisher(msg_type, topic)
-        return self.publishers[topic]
-
-    def create_subscription(self, msg_type, topic, callback, qos, callback_group=None):
-        self.subscriptions[topic] = (msg_type, callback)
-
-    def create_service(self, srv_type, name, callback, callback_group=None):
-        self.services[name] = (srv_type, callback)
-
-    def create_timer(self, period, callback, callback_group=None):
-        self.timers.append((period, callback))
-
-    def destroy_node(self):
-        self.destroyed = True
-
-
-class Response(enum.Enum):
-    REJECT = 0
-    ACCEPT = 1
-
-
-class ActionServer:
-    def __init__(self, node, action_type, name, execute_callback, callback_group=None, goal_callback=None,
-                 cancel_callback=None):
-        node.action_servers.append(self)
-        self.action_type, self.name, self.execute = action_type, name, execute_callback
-        self.goal_callback, self.cancel_callback = goal_callback, cancel_callback
-
-
-class GoalHandle:
-    def __init__(self, request):
-        self.request, self.is_cancel_requested = request, False
-        self.feedback, self.status = [], None
-
-    def publish_feedback(self, feedback):
-        self.feedback.append(feedback)
-
-    def succeed(self):
-        self.status = "succeeded"
-
-    def abort(self):
-        self.status = "aborted"
-
-    def canceled(self):
-        assert self.is_cancel_requested, "canceled() is only valid once a cancel was requested"
-        self.status = "canceled"
-
-
-class Executor:
-    def __init__(self):
-        self.nodes = []
-
-    def add_node(self, node):
-        self.nodes.append(node)
-
-    def spin(self):
-        raise KeyboardInterrupt   # as if Ctrl-C arrived at once
-
-
-def fake_modules():
-    state = {"ok": True}
-    rclpy = types.ModuleType("rclpy")
-    rclpy.init = lambda args=None: state.update(ok=True)
-    rclpy.ok = lambda: state["ok"]
-    rclpy.shutdown = lambda: state.update(ok=False)
-    modules = {
-        "rclpy": rclpy,
-        "rclpy.node": types.SimpleNamespace(Node=Node),
-        "rclpy.action": types.SimpleNamespace(ActionServer=ActionServer, GoalResponse=Response, CancelResponse=Response),
-        "rclpy.callback_groups": types.SimpleNamespace(ReentrantCallbackGroup=object),
-        "rclpy.executors": types.SimpleNamespace(MultiThreadedExecutor=Executor),
-        "rclpy.qos": types.SimpleNamespace(QoSProfile=lambda depth: ("reliable", depth),
-                                           qos_profile_sensor_data=("best_effort", 5)),
-        "rcl_interfaces": types.ModuleType("rcl_interfaces"),
-        "rcl_interfaces.msg": types.SimpleNamespace(
-            ParameterDescriptor=lambda dynamic_typing=False: types.SimpleNamespace(dynamic_typing=dynamic_typing)),
-        "control_msgs": types.ModuleType("control_msgs"),
-        "control_msgs.action": types.SimpleNamespace(FollowJointTrajectory=type("FollowJointTrajectory", (), {
-            "Goal": message_class("control_msgs/msg/FollowJointTrajectoryGoal"),
-            "Result": message_class("control_msgs/msg/FollowJointTrajectoryResult"),
-            "Feedback": message_class("control_msgs/msg/FollowJointTrajectoryFeedback")})),
-        "geometry_msgs": types.ModuleType("geometry_msgs"),
-        "geometry_msgs.msg": types.SimpleNamespace(**{n: message_class(f"geometry_msgs/msg/{n}")
-                                                      for n in ("Pose", "PoseStamped", "WrenchStamped", "Point")}),
-        "sensor_msgs": types.ModuleType("sensor_msgs"),
-        "sensor_msgs.msg": types.SimpleNamespace(JointState=message_class("sensor_msgs/msg/JointState")),
-        "std_msgs": types.ModuleType("std_msgs"),
-        "std_msgs.msg": types.SimpleNamespace(Empty=message_class("std_msgs/msg/Empty")),
-        "std_srvs": types.ModuleType("std_srvs"),
-        "std_srvs.srv": types.SimpleNamespace(**{n: service_class("std_srvs", n) for n in ("Empty", "SetBool", "Trigger")}),
-        "libiiwa_msgs": types.ModuleType("libiiwa_msgs"),
-        "libiiwa_msgs.srv": types.SimpleNamespace(**{p.stem: service_class("libiiwa_msgs", p.stem)
-                                                     for p in SRV_DIR.glob("*.srv")}),
-    }
-    return modules, state
+NAMES = [f"iiwa_joint_{i}" for i in range(1, 8)]
 
 
 @pytest.fixture
-def ros(monkeypatch):
-    modules, state = fake_modules()
-    for name, module in modules.items():
+def node_module(monkeypatch):
+    for name, module in ros.fake_modules().items():
         monkeypatch.setitem(sys.modules, name, module)
     monkeypatch.delitem(sys.modules, "ros_bridge.node", raising=False)
-    node_module = importlib.import_module("ros_bridge.node")
-    yield node_module, state
+    module = importlib.import_module("ros_bridge.node")
+    yield module
     sys.modules.pop("ros_bridge.node", None)
 
 
 @pytest.fixture
 def emulator():
     with Emulator() as emulator:
+        WORLD.tick = emulator.advance
         yield emulator
 
 
-@pytest.fixture
-def node(ros, emulator, monkeypatch):
+def connect_to(emulator, monkeypatch, **overrides):
     host, port = emulator.address
-    monkeypatch.setattr(Node, "overrides", {"role": "connect", "libiiwa_ip": host, "libiiwa_port": port,
-                                            "servo_interface": False, "state_rate": 25, "verbose": "true"})
-    node = ros[0].IiwaNode()
+    monkeypatch.setattr(ros.Node, "overrides", {"role": "connect", "libiiwa_ip": host, "libiiwa_port": port,
+                                                **overrides})
+
+
+@pytest.fixture
+def node(node_module, emulator, monkeypatch):
+    connect_to(emulator, monkeypatch, servo_interface=False, state_rate=25, verbose="true",
+               joint_velocity_rel=1.0, joint_acceleration_rel=1.0)
+    WORLD.context_ok = True
+    node = node_module.IiwaNode()
     yield node
-    node.bridge.client.shutdown()
+    node.bridge.close()
 
 
-def point(positions):
-    p = message_class("trajectory_msgs/msg/JointTrajectoryPoint")()
-    p.positions = array.array("d", positions)
-    return p
+def executor_for(node, node_module, threads=None):
+    executor = ros.Executor(node_module.EXECUTOR_THREADS if threads is None else threads)
+    executor.add_node(node)
+    return executor
 
 
-def trajectory_goal(names, *points):
+def trajectory_goal(start, travel, duration=2.0, names=NAMES, steps=20):
+    """A MoveIt-like goal message: a cosine-blended joint-space line from rest to rest."""
     goal = message_class("control_msgs/msg/FollowJointTrajectoryGoal")()
     goal.trajectory.joint_names = list(names)
-    goal.trajectory.points = [point(p) for p in points]
+    for k in range(steps + 1):
+        t = duration * k / steps
+        s = 0.5 - 0.5 * np.cos(np.pi * t / duration)
+        sd = 0.5 * np.pi / duration * np.sin(np.pi * t / duration)
+        sdd = 0.5 * (np.pi / duration) ** 2 * np.cos(np.pi * t / duration)
+        p = message_class("trajectory_msgs/msg/JointTrajectoryPoint")()
+        p.positions = array.array("d", start + travel * s)
+        p.velocities = array.array("d", travel * sd)
+        p.accelerations = array.array("d", travel * sdd)
+        p.time_from_start.sec, p.time_from_start.nanosec = int(t), int(round((t % 1) * 1e9))
+        goal.trajectory.points.append(p)
     return goal
 
 
-# -- tests -----------------------------------------------------------------------------------------------
+TRAVEL = np.array([0.4, 0.3, -0.3, 0.3, 0.4, -0.3, 0.5])
 
-def test_the_node_creates_every_topic_service_timer_and_the_action(node):
+
+def arm(emulator):
+    return emulator.arm.q.copy()
+
+
+def no_tracebacks(node):
+    assert WORLD.tracebacks == []
+    assert not [text for level, text in node.logger.lines if "Traceback" in text]
+
+
+# -- structure ---------------------------------------------------------------------------------------------
+
+def test_the_node_creates_every_topic_service_timer_and_the_action_in_their_groups(node):
     assert node.name == "iiwa"
-    assert set(node.publishers) == {f"iiwa/state/{n}" for n in ("joint_states", "end_effector_pose", "end_effector_wrench")}
+    assert set(node.publishers) == {"joint_states"} | {
+        f"iiwa/state/{n}" for n in ("joint_states", "end_effector_pose", "end_effector_wrench")}
     assert set(node.subscriptions) == {f"iiwa/command/{n}" for n in ("stop", "joint", "cartesian")}
     assert set(node.services) == {f"iiwa/{n}" for n in SERVICES}
-    assert [a.name for a in node.action_servers] == ["iiwa_controller/follow_joint_trajectory"]
-    assert sorted(p for p, _ in node.timers) == [0.02, 0.04]         # trajectory 50 Hz, state 25 Hz (a parameter)
-    assert node.bridge.config.verbose is True                        # "true" from a launch argument
+    (server,) = node.action_servers
+    assert server.name == "iiwa_controller/follow_joint_trajectory"
+    assert isinstance(server.group, ros.ReentrantCallbackGroup)
+    timers = sorted(node.timers, key=lambda t: t.period_ns)
+    assert [t.period_ns for t in timers] == [10_000_000, 40_000_000]      # trajectory 100 Hz, state 25 Hz
+    groups = [t.group for t in timers]
+    commands = {g for *_, g in node.services.values()} | {g for *_, g in node.subscriptions.values()}
+    assert all(isinstance(g, ros.MutuallyExclusiveCallbackGroup) for g in groups) and groups[0] is not groups[1]
+    assert len(commands) == 1 and not commands & set(groups) and node.default_callback_group not in groups
+    assert node.bridge.config.verbose is True and node.bridge.config.state_rate == 25.0   # "true", 25 → typed
     assert not [line for line in node.logger.lines if line[0] != "info"]
 
 
-def test_the_state_timer_publishes_filled_messages(node):
-    state_timer = next(callback for period, callback in node.timers if period == 0.04)
-    state_timer()
-    joints = node.publishers["iiwa/state/joint_states"].messages[-1]
-    assert joints.header.stamp.sec == 1 and joints.header.stamp.nanosec == 2
-    assert joints.name == [f"iiwa_joint_{i}" for i in range(1, 8)] and len(joints.position) == 7
+def test_every_parameter_has_a_descriptor_of_its_own(node):
+    fields = {f.name: f for f in dataclasses.fields(BridgeConfig)}
+    descriptors = [node.describe_parameter(name) for name in fields]
+    assert len({id(d) for d in descriptors}) == len(descriptors)
+    for name, descriptor in zip(fields, descriptors):
+        assert descriptor.name == name and descriptor.read_only
+        assert descriptor.description == fields[name].metadata["doc"]
+    assert node.describe_parameter("libiiwa_port").type == ros.ParameterType.PARAMETER_INTEGER
+    assert node.describe_parameter("role").type == ros.ParameterType.PARAMETER_STRING
+    assert node.describe_parameter("goal_tolerance").type == ros.ParameterType.PARAMETER_DOUBLE
+    assert node.describe_parameter("controller_name").description.startswith("first part")
+
+
+def test_a_bad_parameter_stops_the_node_with_a_message_before_waiting_for_a_cabinet(node_module, monkeypatch, capsys):
+    monkeypatch.setattr(ros.Node, "overrides", {"libiiwa_port": "twelve"})     # role listen: would block
+    with pytest.raises(SystemExit) as exit_:
+        node_module.main([])
+    assert exit_.value.code == 1
+    assert "parameter libiiwa_port must be a int, got 'twelve'" in capsys.readouterr().err
+    monkeypatch.setattr(ros.Node, "overrides", {"joint_names": "A1,A2"})
+    with pytest.raises(SystemExit):
+        node_module.main([])
+    assert "joint_names must be 7 distinct names" in capsys.readouterr().err
+
+
+# -- state topics ---------------------------------------------------------------------------------------------
+
+def test_joint_states_go_where_robot_state_publisher_looks_stamped_after_each_poll(node, node_module):
+    executor = executor_for(node, node_module)
+    executor.spin_until(lambda: False, 0.2)
+    for topic in ("joint_states", "iiwa/state/joint_states"):
+        messages = node.publishers[topic].messages
+        assert len(messages) == 5                                   # 25 Hz for 0.2 s
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages]
+        assert np.all(np.diff(stamps) == pytest.approx(0.04))
+        assert messages[0].name == NAMES and len(messages[0].position) == 7
     pose = node.publishers["iiwa/state/end_effector_pose"].messages[-1]
     assert pose.header.frame_id == "iiwa_link_0" and 0.3 < pose.pose.position.x < 0.8
-    assert abs(pose.pose.orientation.x ** 2 + pose.pose.orientation.y ** 2 + pose.pose.orientation.z ** 2
-               + pose.pose.orientation.w ** 2 - 1) < 1e-9
     assert node.publishers["iiwa/state/end_effector_wrench"].messages[-1].header.frame_id == "iiwa_link_ee"
+    executor.shutdown()
 
+
+def test_joint_names_match_the_robot_description(node_module, emulator, monkeypatch):
+    connect_to(emulator, monkeypatch, joint_prefix="lbr_", joint_names="A1, A2, A3, A4, A5, A6, A7",
+               joint_velocity_rel=1.0, joint_acceleration_rel=1.0)
+    WORLD.context_ok = True
+    node = node_module.IiwaNode()
+    executor = executor_for(node, node_module)
+    names = [f"lbr_A{i}" for i in range(1, 8)]
+    client = node.action_servers[0].send_goal(trajectory_goal(arm(emulator), TRAVEL, names=names))
+    assert executor.spin_until(client.done.is_set, 4.0) and client.status == "SUCCEEDED"
+    assert node.publishers["joint_states"].messages[-1].name == names
+    node.bridge.close()
+    executor.shutdown()
+
+
+# -- commands and services ---------------------------------------------------------------------------------------
 
 def test_command_topics_and_services_reach_the_cabinet(node, emulator):
-    msg_type, callback = node.subscriptions["iiwa/command/joint"]
+    msg_type, callback, _ = node.subscriptions["iiwa/command/joint"]
     msg = msg_type()
     msg.name, msg.position = ["iiwa_joint_1"], array.array("d", [0.4])
     callback(msg)
@@ -321,8 +192,7 @@ def test_command_topics_and_services_reach_the_cabinet(node, emulator):
     msg.name = ["nope"]
     callback(msg)
     assert any(level == "warning" and "unknown joint names" in text for level, text in node.logger.lines)
-
-    srv_type, callback = node.services["iiwa/set_control_mode"]
+    srv_type, callback, _ = node.services["iiwa/set_control_mode"]
     request = srv_type.Request()
     request.data = "joint_impedance"
     response = callback(request, srv_type.Response())
@@ -331,67 +201,234 @@ def test_command_topics_and_services_reach_the_cabinet(node, emulator):
     request.data = "floppy"
     response = callback(request, srv_type.Response())
     assert not response.success and "Unknown control mode" in response.message
-
-    srv_type, callback = node.services["iiwa/is_ready_to_move"]
+    srv_type, callback, _ = node.services["iiwa/is_ready_to_move"]
     assert callback(srv_type.Request(), srv_type.Response()).data is True
-    srv_type, callback = node.services["iiwa/reset_conditions"]
-    callback(srv_type.Request(), srv_type.Response())
 
 
-def run_execute(node, emulator, handle, until=lambda: False, limit=2000):
-    trajectory_timer = next(callback for period, callback in node.timers if period == 0.02)
-    result = {}
-    thread = threading.Thread(target=lambda: result.update(value=node._action.execute(handle)))
-    thread.start()
-    for _ in range(limit):
-        if not thread.is_alive():
-            break
-        if until():
-            handle.is_cancel_requested = True
-        trajectory_timer()
-        emulator.advance(0.02)
-    thread.join(10.0)
-    assert not thread.is_alive()
-    return result["value"]
+# -- FollowJointTrajectory through the executor ---------------------------------------------------------------------
+
+def test_a_goal_runs_to_success_on_a_one_cpu_machine(node, node_module, emulator):
+    WORLD.cpus = 1
+    executor = executor_for(node, node_module)
+    start = arm(emulator)
+    client = node.action_servers[0].send_goal(trajectory_goal(start, TRAVEL))
+    assert executor.spin_until(client.done.is_set, 4.0)
+    assert client.accepted and client.status == "SUCCEEDED"
+    assert client.result.error_code == 0 and client.result.error_string == ""
+    assert len(client.handle.feedback) > 20 and client.handle.feedback[-1].joint_names == NAMES
+    assert arm(emulator) == pytest.approx(start + TRAVEL, abs=1e-3)
+    no_tracebacks(node)
+    assert executor.shutdown()
 
 
-def test_a_goal_runs_to_success_with_feedback(node, emulator):
-    action = node._action
-    goal = trajectory_goal(["iiwa_joint_2", "iiwa_joint_1"], [0.6, 0.2], [0.7, 0.5])
-    assert action.goal_callback(goal) == Response.ACCEPT
-    handle = GoalHandle(goal)
-    result = run_execute(node, emulator, handle)
-    assert handle.status == "succeeded" and result.error_code == 0 and result.error_string == ""
-    assert handle.feedback and handle.feedback[0].joint_names == ["iiwa_joint_2", "iiwa_joint_1"]
-    assert list(handle.feedback[-1].desired.positions) == [0.7, 0.5]
-    assert abs(emulator.cabinet.arm.q[0] - 0.5) < 0.01 and abs(emulator.cabinet.arm.q[1] - 0.7) < 0.01
+def test_the_default_executor_on_one_cpu_would_starve_the_goal_and_shutdown_still_ends_it(node, node_module, emulator):
+    """What the issue saw: MultiThreadedExecutor() on one CPU has one thread, the execute callback
+    holds it, the trajectory timer never runs. (The node passes EXECUTOR_THREADS instead.)"""
+    WORLD.cpus = 1
+    executor = ros.Executor()
+    executor.add_node(node)
+    client = node.action_servers[0].send_goal(trajectory_goal(arm(emulator), TRAVEL))
+    assert not executor.spin_until(client.done.is_set, 4.0)
+    trajectory_timer = min(node.timers, key=lambda t: t.period_ns)
+    assert trajectory_timer.calls == 0
+    node.shutdown()                                                  # ends the goal: the execute callback returns
+    assert executor.shutdown(timeout_sec=5.0) and client.done.wait(5.0)
+    assert client.status == "ABORTED" and "shutting down" in client.result.error_string
+    no_tracebacks(node)
 
 
-def test_cancel_and_rejection_through_the_action_callbacks(node, emulator):
-    action = node._action
-    assert action.cancel_callback(None) == Response.REJECT           # nothing to cancel
-    assert action.goal_callback(trajectory_goal(["elbow"], [0.1])) == Response.REJECT
-    assert any("INVALID_JOINTS" in text for _, text in node.logger.lines)
-    goal = trajectory_goal([f"iiwa_joint_{i}" for i in range(1, 8)], [1.2, 0.9, 0.6, -0.6, 0.6, 0.4, 0.8])
-    assert action.goal_callback(goal) == Response.ACCEPT
-    assert action.goal_callback(trajectory_goal(["iiwa_joint_1"], [0.1])) == Response.REJECT   # one at a time
-    assert action.cancel_callback(None) == Response.ACCEPT
-    handle = GoalHandle(goal)
-    steps = iter(range(10 ** 6))
-    result = run_execute(node, emulator, handle, until=lambda: next(steps) > 10)
-    assert handle.status == "canceled" and result.error_code == 0 and "canceled" in result.error_string
+def test_a_cancel_during_a_goal_stops_the_arm(node, node_module, emulator):
+    executor = executor_for(node, node_module)
+    start = arm(emulator)
+    server = node.action_servers[0]
+    client = server.send_goal(trajectory_goal(start, TRAVEL))
+    executor.spin_until(lambda: False, 0.8)
+    server.cancel(client)
+    assert executor.spin_until(client.done.is_set, 2.0)
+    assert client.cancel_response == ros.CancelResponse.ACCEPT
+    assert client.status == "CANCELED" and client.result.error_string.startswith("canceled")
     emulator.advance(1.0)
-    assert not emulator.cabinet.arm.motion_active
+    assert not emulator.arm.motion_active
+    assert np.abs(arm(emulator) - (start + TRAVEL)).max() > 0.1      # stopped on the way
+    no_tracebacks(node)
+    executor.shutdown()
 
 
-def test_main_spins_and_on_interrupt_stops_the_robot_and_closes_the_link(ros, emulator, monkeypatch):
-    node_module, state = ros
-    host, port = emulator.address
-    monkeypatch.setattr(Node, "overrides", {"role": "connect", "libiiwa_ip": host, "libiiwa_port": port})
+def test_a_goal_rclpy_fails_to_accept_leaves_nothing_behind(node, node_module, emulator):
+    executor = executor_for(node, node_module)
+    start = arm(emulator)
+    WORLD.fail_next_accept = True
+    failed = node.action_servers[0].send_goal(trajectory_goal(start, TRAVEL))
+    executor.spin_until(failed.done.is_set, 1.0)
+    WORLD.tracebacks.clear()                                         # rclpy's own "Failed to accept new goal"
+    assert failed.accepted is False and not node.bridge.follower.active
+    assert arm(emulator) == pytest.approx(start, abs=1e-6)           # nothing moved
+    client = node.action_servers[0].send_goal(trajectory_goal(start, TRAVEL))
+    assert executor.spin_until(client.done.is_set, 4.0) and client.status == "SUCCEEDED"
+    executor.shutdown()
+
+
+def test_a_rejected_goal_is_logged_with_its_code(node, node_module):
+    executor = executor_for(node, node_module)
+    goal = trajectory_goal(np.zeros(7), TRAVEL, names=["elbow"] + NAMES[1:])
+    client = node.action_servers[0].send_goal(goal)
+    executor.spin_until(client.done.is_set, 1.0)
+    assert client.accepted is False
+    assert any(level == "warning" and "INVALID_JOINTS" in text for level, text in node.logger.lines)
+    executor.shutdown()
+
+
+def test_a_failure_in_the_execute_callback_aborts_the_goal_with_a_reason(node, node_module, emulator, monkeypatch):
+    executor = executor_for(node, node_module)
+
+    def broken(goal, now):
+        raise RuntimeError("something unforeseen")
+
+    monkeypatch.setattr(node.bridge, "start_goal", broken)
+    client = node.action_servers[0].send_goal(trajectory_goal(arm(emulator), TRAVEL))
+    assert executor.spin_until(client.done.is_set, 1.0)
+    assert client.status == "ABORTED" and "something unforeseen" in client.result.error_string
+    assert WORLD.tracebacks == []                                    # handled, logged by the node
+    assert any(level == "error" and "something unforeseen" in text for level, text in node.logger.lines)
+    executor.shutdown()
+
+
+# -- main and Ctrl-C ---------------------------------------------------------------------------------------------
+
+def test_ctrl_c_during_a_goal_stops_the_arm_and_ends_promptly_without_a_traceback(node_module, emulator, monkeypatch):
+    connect_to(emulator, monkeypatch, joint_velocity_rel=1.0, joint_acceleration_rel=1.0)
+    created, executors, clients = [], [], []
+
+    class RecordingExecutor(ros.Executor):
+        def __init__(self, num_threads=None):
+            super().__init__(num_threads)
+            executors.append(self)
+
+        def shutdown(self, timeout_sec=None):
+            self.shut_down_cleanly = super().shutdown(timeout_sec)
+            return self.shut_down_cleanly
+
+    def make_node(original=node_module.IiwaNode):
+        created.append(original())
+        WORLD.scheduled.append((WORLD.now + 0.05, lambda: clients.append(
+            created[0].action_servers[0].send_goal(trajectory_goal(arm(emulator), TRAVEL)))))
+        return created[-1]
+
+    monkeypatch.setattr(node_module, "IiwaNode", make_node)
+    monkeypatch.setattr(node_module, "MultiThreadedExecutor", RecordingExecutor)
+    WORLD.interrupt_at = WORLD.now + 0.8                              # mid-trajectory
+    start = arm(emulator)
+    node_module.main([])                                              # returns: no hang, no exception
+    node, executor, client = created[0], executors[0], clients[0]
+    assert executor.num_threads == node_module.EXECUTOR_THREADS and executor.shut_down_cleanly
+    assert node.destroyed and not WORLD.context_ok and node.bridge.client._link is None
+    assert client.done.is_set() and client.status == "ABORTED"        # set before the status publish failed
+    emulator.advance(1.0)
+    assert not emulator.arm.motion_active and np.abs(emulator.arm.qd).max() < 1e-3
+    assert np.abs(arm(emulator) - start).max() > 0.05                 # it had moved: stopped on the way
+    no_tracebacks(node)
+
+
+def test_main_on_an_immediate_interrupt_closes_the_link(node_module, emulator, monkeypatch):
+    connect_to(emulator, monkeypatch)
     created = []
-    monkeypatch.setattr(node_module, "IiwaNode", lambda original=node_module.IiwaNode: created.append(original()) or created[-1])
+    monkeypatch.setattr(node_module, "IiwaNode",
+                        lambda original=node_module.IiwaNode: created.append(original()) or created[-1])
+    WORLD.interrupt_at = WORLD.now
     node_module.main([])
     node = created[0]
-    assert node.destroyed and state["ok"] is False
-    assert node.bridge.client._link is None                          # closed
+    assert node.destroyed and not WORLD.context_ok and node.bridge.client._link is None
     assert emulator.cabinet.settings.control_interface.name.endswith("SERVO")   # servo_interface default on start
+
+
+# -- the ROS package and its launch file ----------------------------------------------------------------------------
+
+PACKAGE = Path(__file__).resolve().parents[1] / "ros_bridge" / "libiiwa_ros"
+
+
+class _Recorded:
+    """A launch action or substitution: what it was made with."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+class _LaunchConfiguration(_Recorded):
+    def perform(self, context):
+        return context[self.args[0]]
+
+
+def load_launch_file(monkeypatch):
+    modules = {
+        "launch": types.SimpleNamespace(LaunchDescription=_Recorded),
+        "launch.actions": types.SimpleNamespace(DeclareLaunchArgument=_Recorded, OpaqueFunction=_Recorded),
+        "launch.substitutions": types.SimpleNamespace(LaunchConfiguration=_LaunchConfiguration),
+        "launch_ros": types.ModuleType("launch_ros"),
+        "launch_ros.actions": types.SimpleNamespace(Node=_Recorded),
+        "launch_ros.parameter_descriptions": types.SimpleNamespace(ParameterValue=_Recorded),
+    }
+    for name, module in modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location("iiwa_launch", PACKAGE / "launch" / "iiwa.launch.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def launched_node(module, **arguments):
+    """The Node action the launch file makes for these launch arguments (the rest at their defaults)."""
+    description = module.generate_launch_description()
+    *declared, opaque = description.args[0]
+    context = {a.args[0]: a.kwargs["default_value"] for a in declared}
+    context.update(arguments)
+    (node,) = opaque.kwargs["function"](context)
+    return declared, node
+
+
+def test_the_launch_file_declares_every_parameter_with_the_nodes_default_and_description(node_module, monkeypatch):
+    module = load_launch_file(monkeypatch)
+    declared, node = launched_node(module)
+    expected = {f.name: (f.default, f.metadata["doc"]) for f in dataclasses.fields(BridgeConfig)}
+    expected.update({name: (default, text) for name, default, text in node_module.ACTION_PARAMETERS})
+    arguments = {a.args[0]: a.kwargs for a in declared}
+    assert set(arguments) == set(expected) | {"namespace", "python"}
+    for name, (default, text) in expected.items():
+        shown = str(default).lower() if isinstance(default, bool) else str(default)
+        assert arguments[name]["default_value"] == shown and arguments[name]["description"] == text, name
+    (parameters,) = node.kwargs["parameters"]
+    assert set(parameters) == set(expected)
+    for name, (default, _) in expected.items():                 # strings stay strings ("" included)
+        value = parameters[name]
+        if isinstance(default, str):
+            assert value.kwargs == {"value_type": str} and value.args[0].args == (name,), name
+        else:
+            assert isinstance(value, _LaunchConfiguration) and value.args == (name,), name
+
+
+def test_the_launch_file_runs_a_launch_ros_node_of_the_package(monkeypatch):
+    module = load_launch_file(monkeypatch)
+    _, node = launched_node(module)
+    assert node.kwargs["package"] == "libiiwa_ros" and node.kwargs["executable"] == "iiwa_bridge"
+    assert node.kwargs["name"] == "iiwa"
+    assert "namespace" not in node.kwargs and "prefix" not in node.kwargs   # a parent's PushRosNamespace applies
+    _, node = launched_node(module, namespace="robot1")
+    assert node.kwargs["namespace"] == "robot1"                   # launch_ros makes it absolute
+    _, node = launched_node(module, namespace=" /robot1/ ", python="/home/me/iiwa_venv/bin/python")
+    assert node.kwargs["namespace"] == "/robot1" and node.kwargs["prefix"] == "/home/me/iiwa_venv/bin/python"
+    xml = (PACKAGE / "package.xml").read_text()
+    assert "<name>libiiwa_ros</name>" in xml
+    for dependency in ("rclpy", "control_msgs", "sensor_msgs", "geometry_msgs", "std_srvs", "libiiwa_msgs", "launch_ros"):
+        assert f"<exec_depend>{dependency}</exec_depend>" in xml
+    cmake = (PACKAGE / "CMakeLists.txt").read_text()
+    assert "project(libiiwa_ros)" in cmake and "install(PROGRAMS scripts/iiwa_bridge DESTINATION lib/${PROJECT_NAME})" in cmake
+    assert "install(DIRECTORY launch DESTINATION share/${PROJECT_NAME})" in cmake
+    script = PACKAGE / "scripts" / "iiwa_bridge"
+    assert script.stat().st_mode & 0o111 and script.read_text().startswith("#!/usr/bin/env python3\n")
+
+
+def test_the_packaged_executable_runs_the_node_or_says_what_is_missing():
+    script = PACKAGE / "scripts" / "iiwa_bridge"
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
+                            env={**os.environ, "PYTHONPATH": str(PACKAGE.parents[1])})
+    assert result.returncode == 1
+    assert "ros_bridge.node needs rclpy" in result.stderr and "python:=/path/to/venv/bin/python" in result.stderr
