@@ -6,11 +6,11 @@ Ruckig generates the trajectories. Run it as a daemon (``iiwa-emulator``) or in-
 """
 
 import os as _os
-import platform as _platform
+import sys as _sys
 
 # MuJoCo picks its GL when first imported (here, through the world): without a display, EGL renders
 # offscreen (pictures of a scene, iiwa_envs); physics never needs a GL.
-if _platform.system() == "Linux" and not _os.environ.get("DISPLAY"):
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
 from .emulator import Emulator  # noqa: E402

@@ -9,11 +9,11 @@ Importing this package registers ``libiiwa/Extraction-v0`` and ``libiiwa/HintedE
 """
 
 import os
-import platform
+import sys
 
 # MuJoCo picks its GL when first imported: without a display, EGL renders offscreen (rendering.py;
 # cabinet_emulator does the same, for whichever of the two comes first).
-if platform.system() == "Linux" and not os.environ.get("DISPLAY"):
+if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 from gymnasium.envs.registration import register  # noqa: E402

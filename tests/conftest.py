@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import os
-import platform
+import sys
 
 # Before any test module imports MuJoCo: pictures render offscreen with EGL on a headless machine
 # (cabinet_emulator and iiwa_envs set the same, but a test may import mujoco first).
-if platform.system() == "Linux" and not os.environ.get("DISPLAY"):
+if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
