@@ -1,7 +1,8 @@
 """One exception hierarchy for everything the client can report.
 
     IiwaError
-    ├── InvalidArgument (also ValueError)   an argument failed validation; nothing was sent
+    ├── InvalidArgument                     an argument failed validation; nothing was sent
+    │   (also ValueError and AssertionError)
     ├── LinkError (also ConnectionError)    the link to the cabinet is unusable
     │   ├── LinkClosed                      the peer closed the connection (possibly mid-frame)
     │   ├── LinkTimeout (also TimeoutError) no complete reply within the timeout
@@ -23,8 +24,12 @@ class IiwaError(Exception):
     """Root of every error raised by libiiwa."""
 
 
-class InvalidArgument(IiwaError, ValueError):
-    """An argument is out of its valid range; the message names it and the range."""
+class InvalidArgument(IiwaError, ValueError, AssertionError):
+    """An argument is out of its valid range; the message names it and the range.
+
+    Also an AssertionError, because the original API asserted its arguments: a script written
+    for it that catches AssertionError keeps working (the check itself never uses ``assert``).
+    """
 
 
 class LinkError(IiwaError, ConnectionError):

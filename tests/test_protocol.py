@@ -251,6 +251,7 @@ def test_encoding_accepts_any_shape_of_the_right_size():
 
 def test_error_hierarchy():
     assert issubclass(errors.InvalidArgument, ValueError)
+    assert issubclass(errors.InvalidArgument, AssertionError)   # what the original API raised
     assert issubclass(errors.LinkError, ConnectionError)
     assert issubclass(errors.LinkTimeout, TimeoutError) and issubclass(errors.LinkTimeout, errors.LinkError)
     assert issubclass(errors.LinkClosed, errors.LinkError) and issubclass(errors.PeerRefused, errors.LinkError)
