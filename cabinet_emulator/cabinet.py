@@ -16,7 +16,7 @@ import numpy as np
 
 from libiiwa.protocol import (
     STATE_LENGTH, Command, CommunicationMode, ControlInterface, ControlMode, Error, ExecutionType,
-    MotionType, StateIndex,
+    MotionType, StateIndex, snap_to_limits,
 )
 from libiiwa.transforms import abc_to_matrix, matrix_to_abc
 
@@ -395,7 +395,7 @@ class Cabinet:
             raise Refused(Error.VALUE_ERROR, f"joint target must be finite or NaN, got {target.tolist()}")
         keep = np.isnan(target)
         target[keep] = self.arm.q[keep]
-        outside = (target < self.model.q_min) | (target > self.model.q_max)
+        target, outside = snap_to_limits(target, self.model.q_min, self.model.q_max)
         if outside.any():
             joints = [int(j) + 1 for j in np.flatnonzero(outside)]
             raise Refused(Error.VALUE_ERROR, f"joint target outside the limits on A{joints}")

@@ -13,6 +13,7 @@ from typing import Optional, Type
 import numpy as np
 
 from .errors import InvalidArgument
+from .protocol import snap_to_limits
 
 #: Joint position limits of the LBR iiwa 7 R800 and 14 R820 (identical for both) [rad].
 JOINT_LIMITS = np.radians([170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0])
@@ -85,9 +86,9 @@ def integer(value, name: str, low: int, high: int) -> int:
 
 
 def joint_positions(position, name: str = "position") -> np.ndarray:
-    """Seven joint angles in rad, NaN meaning "keep", each within the iiwa joint limits."""
-    q = vector(position, 7, name, allow_nan=True)
-    outside = ~np.isnan(q) & (np.abs(q) > JOINT_LIMITS)
+    """Seven joint angles in rad, NaN meaning "keep", each within the iiwa joint limits (a value
+    beyond a limit by float32 rounding, e.g. a float32 array at ±175°, is sent as the limit)."""
+    q, outside = snap_to_limits(vector(position, 7, name, allow_nan=True), -JOINT_LIMITS, JOINT_LIMITS)
     if outside.any():
         joints = ", ".join(f"A{i + 1}={q[i]:.4f} (limit ±{JOINT_LIMITS[i]:.4f})" for i in np.flatnonzero(outside))
         raise InvalidArgument(f"{name} outside the joint limits [rad]: {joints}")

@@ -21,7 +21,7 @@ from .errors import FrameSizeError
 __all__ = [
     "API_VERSION", "DEFAULT_PORT", "COMMAND_LENGTH", "STATE_LENGTH",
     "Command", "Error", "CommunicationMode", "MotionType", "ControlInterface", "ControlMode",
-    "ExecutionType", "CartesianDOF", "CartesianPlane", "StateIndex", "Codec",
+    "ExecutionType", "CartesianDOF", "CartesianPlane", "StateIndex", "Codec", "snap_to_limits",
 ]
 
 #: The cabinet application's API version this implementation speaks (never sent on the wire).
@@ -246,6 +246,26 @@ def command_frame(code: int, *arguments: float) -> np.ndarray:
     frame[0] = int(code)
     frame[1:1 + len(arguments)] = arguments
     return frame
+
+
+def snap_to_limits(values, lower, upper):
+    """(values, outside): values beyond a limit by no more than float32 rounding set to that limit,
+    and which values lie outside [lower, upper] even so (NaN never does).
+
+    A value at a limit that went through a float32 frame (or through the original client, which
+    builds float32 arrays in either precision) may lie half a float32 step beyond it: float32 of
+    radians(175) is 1.05e-7 rad above radians(175). It means the limit, and is taken as it."""
+    values = np.array(values, dtype=np.float64)
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    below, above = values < lower, values > upper
+    if below.any() or above.any():
+        # Half the float32 spacing at the limit: the most rounding to float32 moves a value there.
+        slack_low = np.spacing(np.abs(lower).astype(np.float32)).astype(np.float64) / 2.0
+        slack_high = np.spacing(np.abs(upper).astype(np.float32)).astype(np.float64) / 2.0
+        snap_low, snap_high = below & (values >= lower - slack_low), above & (values <= upper + slack_high)
+        values = np.where(snap_low, lower, np.where(snap_high, upper, values))
+        return values, (below & ~snap_low) | (above & ~snap_high)
+    return values, below
 
 
 #: The poll (command 0: "send me the state"), the most frequent frame: built once, and encoded once

@@ -45,7 +45,7 @@ from typing import List, Mapping, Optional, Sequence
 import numpy as np
 
 from libiiwa.arguments import JOINT_LIMITS
-from libiiwa.protocol import Error
+from libiiwa.protocol import Error, snap_to_limits
 from libiiwa.state import RobotState
 
 from .messages import header, time_msg, trajectory_point
@@ -193,7 +193,7 @@ class TrajectoryFollower:
             if not np.isfinite(positions).all():
                 raise GoalRejected(ErrorCode.INVALID_GOAL, f"point {number} has non-finite positions "
                                                            f"{positions.tolist()}")
-            outside = np.abs(positions) > JOINT_LIMITS[joints]
+            positions, outside = snap_to_limits(positions, -JOINT_LIMITS[joints], JOINT_LIMITS[joints])
             if outside.any():
                 which = [names[i] for i in np.flatnonzero(outside)]
                 raise GoalRejected(ErrorCode.INVALID_GOAL, f"point {number} is outside the joint limits on {which}")

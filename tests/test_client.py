@@ -637,6 +637,40 @@ def test_boundaries_are_accepted(wire):
     assert len(peer.commands) == 12 + 7   # the torque condition sends 7 frames
 
 
+@pytest.mark.parametrize("double", [False, True], ids=["float32", "float64"])
+def test_joint_targets_within_float32_rounding_of_a_limit_are_sent_as_the_limit(wire, double):
+    """float32 of radians(175) lies 1.05e-7 rad above the float64 limit (radians(120): 5.8e-8):
+    a script with float32 arrays (as the original client builds them) means the limit."""
+    client, peer = wire(double_precision=double)
+    limits = np.radians([170, 120, 170, 120, 170, 120, 175])
+    rounded = limits.astype(np.float32)
+    beyond = rounded.astype(np.float64) > limits
+    assert beyond[[1, 3, 5, 6]].all() and not beyond[[0, 2, 4]].any()   # 170° rounds inwards
+    expected = np.where(beyond, limits, rounded.astype(np.float64))     # beyond: exactly the limit
+    for sign in (1.0, -1.0):
+        assert client.command_joint_position(sign * rounded)
+        sent = peer.commands[-1][1:8]
+        if double:
+            np.testing.assert_array_equal(sent, sign * expected)
+        else:                                                           # the frame rounds it again
+            np.testing.assert_array_equal(sent, (sign * expected).astype(np.float32))
+    excess = limits.copy()
+    excess[6] += 1e-6                                               # ~10 float32 steps: a real excess
+    with pytest.raises(InvalidArgument, match="A7"):
+        client.command_joint_position(excess)
+
+
+def test_an_original_style_script_catching_assertion_error_still_catches_bad_arguments(wire):
+    client, peer = wire()
+    try:                                        # the original asserted its arguments
+        client.set_desired_joint_velocity_rel(2.0)
+    except AssertionError as error:
+        assert "(0, 1]" in str(error)
+    else:
+        pytest.fail("no AssertionError for a joint velocity of 2")
+    assert peer.commands == []
+
+
 def test_run_without_communication_sends_nothing_but_validates():
     client = LibIiwa(run_without_communication=True)
     assert client.command_stop() is True

@@ -26,7 +26,7 @@ from libiiwa import CommandRejected, ControlInterface, Error, ExecutionType, Mot
 from libiiwa.transforms import abc_to_matrix, matrix_to_abc, matrix_to_quaternion
 
 from emulator_fixtures import (  # noqa: F401  (fixtures are used by name)
-    DT, WAIT, emulator, iiwa, make_emulator, raw, record, rotation_angle, run_until_idle,
+    DT, WAIT, RawPeer, emulator, iiwa, make_emulator, raw, record, rotation_angle, run_until_idle,
     wait_for_session_end,
 )
 
@@ -166,6 +166,34 @@ def test_joint_targets_outside_the_limits_are_refused_and_nothing_moves(emulator
     state = raw.send(102, *target)
     assert not state.command_status and state.last_error == Error.VALUE_ERROR
     assert_nothing_moves(emulator, raw, before)
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["float32", "float64"])
+@pytest.mark.parametrize("joint, sign", [(6, 1.0), (6, -1.0), (3, -1.0), (5, 1.0)])
+def test_joint_targets_at_a_limit_rounded_to_float32_are_taken_as_the_limit(make_emulator, joint, sign, double):
+    """The original client builds float32 values in either precision: float32 of radians(175)
+    lies 1.05e-7 rad beyond ±175°, of radians(120) 5.8e-8 beyond ±120°. Accepted, as the limit;
+    the arm ends exactly there, never beyond."""
+    emulator = make_emulator(scene="none", double_precision=double)
+    peer = RawPeer(emulator.address, double)
+    try:
+        limit = (emulator.model.q_max if sign > 0 else emulator.model.q_min)[joint]
+        target = home(emulator)
+        target[joint] = float(np.float32(limit))
+        assert abs(target[joint]) > abs(limit)                      # beyond it, by rounding only
+        state = peer.send(102, *target)
+        assert state.command_status, emulator.cabinet.last_refusal
+        assert state.last_error == Error.NO_ERROR
+        trace = record(emulator, 6.0, until_idle=True)
+        trace.assert_within_limits(emulator.model)
+        emulator.advance(0.3)
+        assert emulator.world.q[joint] == pytest.approx(limit, abs=1e-6)
+        beyond = target.copy()
+        beyond[joint] = limit + sign * 1e-6                         # ~10 float32 steps: a real excess
+        state = peer.send(102, *beyond)
+        assert not state.command_status and state.last_error == Error.VALUE_ERROR
+    finally:
+        peer.close()
 
 
 def test_ptp_at_reduced_velocity_stays_below_it(emulator, iiwa):
