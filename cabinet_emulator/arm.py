@@ -16,7 +16,7 @@ import numpy as np
 from .control import PositionController
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
-    JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion,
+    JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
 )
 
 __all__ = ["Arm"]
@@ -203,19 +203,28 @@ class Arm:
         self._joint_servo.set_target(q_goal)
 
     def servo_cartesian(self, position, rotation, cartesian: CartesianLimits) -> None:
-        """Re-target the Cartesian (straight-line) servo."""
-        if self._cartesian_servo is None:
+        """Re-target the Cartesian (straight-line) servo. A target the arm cannot reach along the
+        line from the servo's reference raises MotionError, as a LIN to it would (the servo
+        follows its previous target meanwhile)."""
+        servo = self._cartesian_servo
+        if servo is None:
+            (start_position, start_rotation), posture = self.model.tcp_pose(self.reference.q), self.reference.q
+        else:
+            start_position, start_rotation = servo.reference.position, servo.reference.rotation
+            posture = self._tracker.reference.q
+        line = CartesianLin(start_position, start_rotation, position, rotation, cartesian)
+        solve_path(line, self.model, posture)
+        if servo is None:
             self._drop_servos()
             self._motion = None
-            p, r = self.model.tcp_pose(self.reference.q)
-            servo = CartesianServo(p, r, cartesian, minimum_duration=0.001)
+            servo = CartesianServo(start_position, start_rotation, cartesian, minimum_duration=0.001)
             servo.set_target(position, rotation)
             self._cartesian_servo, self._tracker = servo, CartesianToJoint(self.model, self.reference)
             self._ticks_since_ik = 0
             self.failed = False
             self._started()
             return
-        self._cartesian_servo.set_target(position, rotation)
+        servo.set_target(position, rotation)
 
     def _drop_servos(self) -> None:
         if self._cartesian_servo is not None and self._ticks_since_ik > 0:

@@ -394,6 +394,34 @@ def test_lin_whose_straight_path_leaves_the_workspace_is_refused(emulator, raw):
     assert_nothing_moves(emulator, raw, before.joint_position)
 
 
+@pytest.mark.parametrize("motion_type, goal", [(MotionType.PTP, "beyond reach"), (MotionType.LIN, "beyond reach"),
+                                               (MotionType.LIN, "line through the base")],
+                         ids=["joint servo", "Cartesian servo", "Cartesian servo, line through the base"])
+def test_unreachable_servo_target_is_refused_up_front_with_11(emulator, raw, motion_type, goal):
+    """The same rule as a standard motion: the first target of a servo, and a later one while it
+    moves, is refused at once (no servo motion behind a refused first target; a running one goes
+    on to its previous target), instead of leaving the line and ending in a safety stop."""
+    assert raw.send(302, 32).command_status and raw.send(303, int(motion_type)).command_status
+    before = raw.poll()
+    p0 = before.tcp_position * 1000
+    unreachable = [1500, 0, 500] if goal == "beyond reach" else [-p0[0], p0[1], p0[2]]   # mirrored
+    state = raw.send(103, *unreachable, *before.tcp_orientation)
+    assert not state.command_status and state.last_error == Error.VALUE_ERROR, emulator.cabinet.last_refusal
+    assert not state.has_active_motion
+    assert_nothing_moves(emulator, raw, before.joint_position)
+    # A running servo: a reachable target, then an unreachable one while moving there.
+    reachable = p0 + [0.0, 60.0, 0.0]
+    assert raw.send(103, *reachable, *before.tcp_orientation).command_status
+    emulator.advance(0.1)
+    state = raw.send(103, *unreachable, *before.tcp_orientation)
+    assert not state.command_status and state.last_error == Error.VALUE_ERROR
+    emulator.advance(3.0)
+    state = raw.poll()
+    assert state.has_active_motion and state.last_error == Error.VALUE_ERROR   # no −14: nothing failed
+    assert np.linalg.norm(state.tcp_position * 1000 - reachable) < 1.0
+    assert rotation_angle(state.tcp_orientation, before.tcp_orientation) < ANGLE_TOL
+
+
 # ------------------------------------------------------------------------ synchronous, asynchronous
 
 def test_synchronous_motion_answers_when_it_has_ended(emulator, iiwa):

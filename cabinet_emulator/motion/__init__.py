@@ -23,7 +23,7 @@ from .base import (
 )
 from .joint import JointPtp, Brake
 from .cartesian import CartesianLin, CartesianCirc, lin_rel_goal
-from .tracking import CartesianToJoint, plan_cartesian_motion, PlannedCartesianMotion
+from .tracking import CartesianToJoint, plan_cartesian_motion, PlannedCartesianMotion, solve_path
 from .servo import JointServo, CartesianServo
 
 __all__ = [
@@ -43,6 +43,7 @@ __all__ = [
     "lin_rel_goal",
     "CartesianToJoint",
     "plan_cartesian_motion",
+    "solve_path",
     "PlannedCartesianMotion",
     "JointServo",
     "CartesianServo",

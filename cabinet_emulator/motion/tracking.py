@@ -106,35 +106,20 @@ class PlannedCartesianMotion:
         return self.cartesian.sample(t)
 
 
-def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimits,
-                          margin: float = 0.01, max_step_jump: float = 0.25,
-                          damping: float = 1e-6, ik_tolerance: float = 1e-10
-                          ) -> PlannedCartesianMotion:
-    """Accept a LIN/CIRC only if the arm can follow it, slowing it down if its joints need it.
-
-    Samples the path every CHECK_STEP_LENGTH / CHECK_STEP_ANGLE and at the end, solves IK seeded
-    with the previous sample, and refuses (UnreachableTarget) if a solution is missing, outside
-    the joint limits, or jumps by more than max_step_jump rad between samples (a singularity or a
-    change of arm configuration). Then it stretches the profile in time by the factor that keeps
-    every joint velocity and acceleration at the samples within (1 − margin) of `limits`.
-    Joint jerk is not checked. IK is asked for ik_tolerance (m and rad) because the joint path
-    is only as straight as its knots.
-    """
-    q_start = _vector(q_start, N_AXES, "q_start")
-    p, r = model.tcp_pose(q_start)
-    p0, r0 = motion.pose_at(0.0)
-    if np.linalg.norm(p - p0) > _START_POSE_TOLERANCE or \
-            np.linalg.norm(_rotation_vector(r.T @ r0)) > _START_POSE_TOLERANCE:
-        raise InvalidMotionParameter("the Cartesian motion does not start at the TCP pose of q_start")
+def solve_path(motion: _PathMotion, model, q_start, max_step_jump: float = 0.25,
+               ik_tolerance: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(u, q) at samples of a Cartesian path every CHECK_STEP_LENGTH / CHECK_STEP_ANGLE and at its
+    end, by IK seeded with the previous sample from q_start (u = 0); the arm can follow the path
+    only if they exist. Raises UnreachableTarget if a solution is missing, outside the joint
+    limits, or jumps by more than max_step_jump rad between samples (a singularity or a change of
+    arm configuration)."""
     if not motion.length <= _MAX_PATH_LENGTH:   # NaN too (points so far apart the geometry overflowed)
         raise UnreachableTarget(f"a path of {motion.length} m is longer than any the arm can follow")
     steps = max(1, math.ceil(motion.length / CHECK_STEP_LENGTH),
                 math.ceil(motion.angle / CHECK_STEP_ANGLE))
     u_knots = np.linspace(0.0, 1.0, steps + 1)
     knots_q = np.empty((steps + 1, N_AXES))
-    knots_dq = np.empty((steps + 1, N_AXES))
     knots_q[0] = q_start
-    jacobians = [model.jacobian(q_start)]
     for k in range(1, steps + 1):
         position, rotation = motion.pose_at(u_knots[k])
         q = model.ik(position, rotation, knots_q[k - 1], position_tolerance=ik_tolerance,
@@ -149,7 +134,31 @@ def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimi
             raise UnreachableTarget(f"joint path jumps {where} (singularity or configuration "
                                     f"change)")
         knots_q[k] = q
-        jacobians.append(model.jacobian(q))
+    return u_knots, knots_q
+
+
+def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimits,
+                          margin: float = 0.01, max_step_jump: float = 0.25,
+                          damping: float = 1e-6, ik_tolerance: float = 1e-10
+                          ) -> PlannedCartesianMotion:
+    """Accept a LIN/CIRC only if the arm can follow it, slowing it down if its joints need it.
+
+    The path's samples come from solve_path (which refuses what the arm cannot follow). Then it
+    stretches the profile in time by the factor that keeps every joint velocity and acceleration
+    at the samples within (1 − margin) of `limits`.
+    Joint jerk is not checked. IK is asked for ik_tolerance (m and rad) because the joint path
+    is only as straight as its knots.
+    """
+    q_start = _vector(q_start, N_AXES, "q_start")
+    p, r = model.tcp_pose(q_start)
+    p0, r0 = motion.pose_at(0.0)
+    if np.linalg.norm(p - p0) > _START_POSE_TOLERANCE or \
+            np.linalg.norm(_rotation_vector(r.T @ r0)) > _START_POSE_TOLERANCE:
+        raise InvalidMotionParameter("the Cartesian motion does not start at the TCP pose of q_start")
+    u_knots, knots_q = solve_path(motion, model, q_start, max_step_jump, ik_tolerance)
+    steps = len(u_knots) - 1
+    knots_dq = np.empty((steps + 1, N_AXES))
+    jacobians = [model.jacobian(q) for q in knots_q]
     # Tangents dq/du: the task-space part exactly J⁺·dX/du, the null-space (elbow) part from the
     # knots themselves. J⁺·dX/du alone would disagree with where IK put the elbow, by O(step),
     # and the spline's q̈ would jump by O(1) at every knot.
