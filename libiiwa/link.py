@@ -101,6 +101,11 @@ def listening_socket(ip: str, port: int, backlog: int = 1) -> socket.socket:
     return sock
 
 
+#: How long the exchange after an interrupted one waits for the reply still owed, when no timeout
+#: bounds the link [s]: a synchronous motion's reply comes only when the motion has ended.
+PENDING_REPLY_TIMEOUT = 60.0
+
+
 def _tune(sock: socket.socket) -> None:
     # Frames are tiny and strictly request/response: Nagle plus delayed ACK would add ~40 ms.
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -110,7 +115,10 @@ class Link:
     """A connected socket with exact framing, a lock per exchange, and timeouts.
 
     After any transport failure the link is closed for good: a late or partial reply could
-    otherwise be mistaken for the answer to the next request.
+    otherwise be mistaken for the answer to the next request. An exchange interrupted after its
+    command went out (a KeyboardInterrupt from Ctrl-C during a synchronous motion) leaves its
+    reply owed: the next exchange reads and drops it before sending, waiting at most its timeout
+    (PENDING_REPLY_TIMEOUT without one), and closes the link if it does not come whole in time.
     """
 
     def __init__(self, sock: socket.socket, codec: Codec, timeout: Optional[float] = None,
@@ -123,6 +131,7 @@ class Link:
         self._lock = threading.Lock()
         self._closed_reason: Optional[str] = None
         self._close_requested: Optional[str] = None   # set by close() before it wakes a waiting exchange
+        self._reply_owed = False     # an interrupted exchange's reply may still be on its way
 
     # -- opening ------------------------------------------------------------------------------
 
@@ -184,9 +193,13 @@ class Link:
             sock = self._sock
             if sock is None:
                 raise LinkClosed(f"the link is closed ({self._closed_reason})")
+            sent = False
             try:
+                if self._reply_owed:
+                    self._drop_owed_reply(sock, limit)
                 if sock.gettimeout() != limit:   # mostly it still is: the reads keep it (see _read)
                     sock.settimeout(limit)
+                sent = True                      # from here on a reply may be owed
                 try:
                     sock.sendall(frame)
                 except socket.timeout:
@@ -202,7 +215,27 @@ class Link:
                     raise LinkClosed(f"the link was closed while waiting for a reply ({requested})") from error
                 self._close_locked(str(error))
                 raise
+            except BaseException:
+                # Interrupted (a signal's KeyboardInterrupt, mostly): the cabinet may still answer
+                # this command, and that answer must not be taken for the next command's.
+                if sent:
+                    self._reply_owed = True
+                raise
         return self.codec.decode_state(reply)
+
+    def _drop_owed_reply(self, sock: socket.socket, limit: Optional[float]) -> None:
+        """Read and discard the reply an interrupted exchange still owes. Until it is here the
+        cabinet reads nothing (a synchronous motion answers when it has ended), so nothing else
+        can arrive first. Whatever else happens (a timeout, an interruption that loses part of it)
+        the reply cannot be told from the next one any more: LinkTimeout, and the link closes."""
+        wait = PENDING_REPLY_TIMEOUT if limit is None else limit
+        try:
+            read_exactly(sock, self.codec.state_size, time.monotonic() + wait)
+        except LinkTimeout:
+            raise LinkTimeout(f"the reply to an interrupted exchange did not come within {wait:g} s (a "
+                              f"synchronous motion may still be running): the link is closed, since "
+                              f"that reply could be taken for the next command's") from None
+        self._reply_owed = False
 
     def close(self, reason: str = "closed by the user") -> None:
         sock = self._sock
