@@ -36,6 +36,10 @@ SAFETY_EXCESS = 0.15
 # halves the cost of a Cartesian servo tick.
 POSTURE_IK_TICKS = 10
 
+# Position control tracks even a full-speed PTP to ~1.2e-4 rad: an arm farther than this from its
+# reference when a motion starts is blocked (by contact, or where a safety stop braked it there).
+BLOCKED_DEVIATION = 1e-3  # rad
+
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
 _AT_REST = 1e-6  # rad/s
@@ -129,39 +133,57 @@ class Arm:
 
     def move_ptp(self, q_goal, limits: JointLimits) -> None:
         """Synchronized joint motion from the current reference (raises MotionError if impossible)."""
-        self._start(JointPtp(self.reference, q_goal, limits))
+        released = self._released()
+        self._start(JointPtp(released or self.reference, q_goal, limits), released)
 
     def move_lin(self, position, rotation, cartesian: CartesianLimits, joints: JointLimits) -> None:
-        start, q_start = self._path_start()
+        released = self._released()
+        start, q_start = self._path_start(released or self.reference)
         p, r = self.model.tcp_pose(q_start)
         path = CartesianLin(p, r, position, rotation, cartesian)
-        self._start(self._after(start, plan_cartesian_motion(path, self.model, q_start, joints)))
+        self._start(self._after(start, plan_cartesian_motion(path, self.model, q_start, joints)), released)
 
     def move_circ(self, auxiliary, end, cartesian: CartesianLimits, joints: JointLimits) -> None:
-        start, q_start = self._path_start()
+        released = self._released()
+        start, q_start = self._path_start(released or self.reference)
         p, r = self.model.tcp_pose(q_start)
         path = CartesianCirc(p, r, auxiliary, end, cartesian)
-        self._start(self._after(start, plan_cartesian_motion(path, self.model, q_start, joints)))
+        self._start(self._after(start, plan_cartesian_motion(path, self.model, q_start, joints)), released)
 
-    def _path_start(self):
+    def _path_start(self, reference: JointReference):
         """Where a path motion can begin: here, or where braking the current motion ends."""
-        if np.abs(self.reference.qd).max() <= _AT_REST:
-            return None, self.reference.q
-        brake = Brake(self.reference, self.full_limits)
+        if np.abs(reference.qd).max() <= _AT_REST:
+            return None, reference.q
+        brake = Brake(reference, self.full_limits)
         return brake, brake.sample(brake.duration).q
+
+    def _released(self) -> Optional[JointReference]:
+        """Where a new motion starts when position control finds the arm blocked far from its
+        reference (pressing into contact, or braked there by a safety stop): the arm's actual
+        state, as a real controller takes over from the measured position after a stop. From the
+        set-point inside the obstacle it would press on at full torque until the reference had
+        passed the arm, and then let it go with a jolt. None: start from the reference."""
+        if not isinstance(self.controller, PositionController):
+            return None   # impedance modes are deflected on purpose: the spring keeps its set-point
+        world, reference = self.world, self.reference
+        # The arm's state is one tick ahead of the reference the last tick aimed it at.
+        if max(map(abs, (world.q - reference.q - reference.qd * self.dt).tolist())) <= BLOCKED_DEVIATION:
+            return None
+        return JointReference(world.q, world.qd, _ZEROS)
 
     @staticmethod
     def _after(first, motion):
         return motion if first is None else _Sequence(first, motion)
 
-    def _start(self, motion, breakable: bool = True) -> None:
+    def _start(self, motion, released: Optional[JointReference] = None) -> None:
         self._drop_servos()
+        if released is not None:
+            self.reference = released
         # A motion starts from the reference the last tick used, i.e. its t = 0 is one tick ago:
         # sampling it at 0 again would hold the reference for a tick (a v·dt step back).
-        self._motion, self._elapsed, self._breakable = motion, self.dt, breakable
-        if breakable:
-            self.broken = self.failed = False
-            self._started()
+        self._motion, self._elapsed, self._breakable = motion, self.dt, True
+        self.broken = self.failed = False
+        self._started()
 
     def _started(self) -> None:
         self.controller.violation = None
@@ -193,10 +215,13 @@ class Arm:
     def servo_joint(self, q_goal, limits: JointLimits) -> None:
         """Re-target the joint servo (created from the current reference on first use)."""
         if self._joint_servo is None:
+            released = self._released()
+            servo = JointServo(released or self.reference, limits, minimum_duration=0.001)
+            servo.set_target(q_goal)     # an unreachable first target leaves no servo behind
             self._drop_servos()
             self._motion = None
-            servo = JointServo(self.reference, limits, minimum_duration=0.001)
-            servo.set_target(q_goal)     # an unreachable first target leaves no servo behind
+            if released is not None:
+                self.reference = released
             self._joint_servo, self.failed = servo, False
             self._started()
             return
@@ -206,19 +231,23 @@ class Arm:
         """Re-target the Cartesian (straight-line) servo. A target the arm cannot reach along the
         line from the servo's reference raises MotionError, as a LIN to it would (the servo
         follows its previous target meanwhile)."""
-        servo = self._cartesian_servo
+        servo, released = self._cartesian_servo, None
         if servo is None:
-            (start_position, start_rotation), posture = self.model.tcp_pose(self.reference.q), self.reference.q
+            released = self._released()
+            start = released or self.reference
+            (start_position, start_rotation), posture = self.model.tcp_pose(start.q), start.q
         else:
             start_position, start_rotation = servo.reference.position, servo.reference.rotation
             posture = self._tracker.reference.q
         line = CartesianLin(start_position, start_rotation, position, rotation, cartesian)
         solve_path(line, self.model, posture)
         if servo is None:
-            self._drop_servos()
-            self._motion = None
             servo = CartesianServo(start_position, start_rotation, cartesian, minimum_duration=0.001)
             servo.set_target(position, rotation)
+            self._drop_servos()
+            self._motion = None
+            if released is not None:
+                self.reference = released
             self._cartesian_servo, self._tracker = servo, CartesianToJoint(self.model, self.reference)
             self._ticks_since_ik = 0
             self.failed = False
@@ -259,7 +288,10 @@ class Arm:
         mode yielding to a push or an overlay on a free DOF); planned motions may use the full speed."""
         if self._safety_braking:
             if self._motion is None:
+                # Braked: hold where the arm is, as a real arm's brakes do. In contact the brake
+                # ramp may end inside the obstacle, and holding that would press with full torque.
                 self._safety_braking = False
+                self.reference = JointReference.at_rest(self.world.q)
             return
         world = self.world
         qd, qdd = world.velocity, world.acceleration
