@@ -10,6 +10,8 @@ time appears only as the bound of one exchange (``WAIT``), so that a bug fails i
   from the plant; ``tcp_frame_offset`` / ``rotation_vector`` express a pose relative to another in
   that pose's TCP frame, where the impedance controllers define their DOFs;
 * ``spectrum_peak`` / ``fit_sine`` analyse a sampled signal;
+* ``tcp_inertia`` / ``predicted_response``: what protocol.md's Cartesian impedance law predicts
+  (the operational-space inertia, the steady-state response to a sinusoidal force);
 * ``report`` prints a measured number (run pytest with ``-s`` to see them) and keeps it in REPORT.
 """
 
@@ -29,7 +31,8 @@ from libiiwa.state import RobotState
 from libiiwa.transforms import abc_to_matrix
 
 __all__ = ["WAIT", "DT", "Sim", "make_sim", "Samples", "sample", "tcp_frame_offset", "rotation_vector",
-           "spectrum_peak", "fit_sine", "report", "REPORT", "state_pose", "peg_contacts"]
+           "spectrum_peak", "fit_sine", "report", "REPORT", "state_pose", "peg_contacts", "dof_frame",
+           "tcp_inertia", "predicted_response"]
 
 #: Wall-clock bound of one exchange (s): only there so that a bug fails instead of hanging.
 WAIT = 30.0
@@ -155,6 +158,47 @@ def rotation_vector(rotation, origin_rotation) -> np.ndarray:
 def state_pose(state: RobotState):
     """TCP (position [m], rotation) from a state frame, as the client reports it."""
     return np.array(state.tcp_position), abc_to_matrix(state.tcp_orientation)
+
+
+# ------------------------------------------------------------------- the documented law, linearised
+
+def dof_frame(rotation) -> np.ndarray:
+    """(6, 6): column i is DOF i (X, Y, Z, then A, B, C: about the TCP z, y, x) in the base frame."""
+    frame = np.zeros((6, 6))
+    frame[:3, :3] = rotation
+    frame[3:, 3:] = np.asarray(rotation)[:, ::-1]
+    return frame
+
+
+def tcp_inertia(model, q) -> np.ndarray:
+    """Operational-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹ at the TCP, in the TCP frame's DOF order."""
+    _, rotation, jacobian = model.tcp_pose_and_jacobian(q)
+    frame = dof_frame(rotation)
+    lam = np.linalg.inv(jacobian @ np.linalg.solve(model.mass_matrix(q), jacobian.T))
+    return frame.T @ lam @ frame
+
+
+def predicted_response(model, q, stiffness, damping, force, frequency, null_stiffness=100.0,
+                       null_damping=0.7) -> np.ndarray:
+    """Steady-state TCP motion [m, rad; complex, TCP-frame DOF order] under a sinusoidal TCP-frame
+    force (complex amplitudes, N and Nm) at ``frequency`` [Hz], from protocol.md §4.5's Cartesian
+    impedance law linearised at q: the spring K and the damping 2ζ√(K·Λ_ii) per DOF, the null
+    space K_n, 2ζ_n√(K_n·M_ii) through the projector I − JᵀΛJM⁻¹, and the joints' own damping.
+    Written from the documented law, not from the controller's code, and exact for small motions."""
+    mass = model.mass_matrix(q)
+    _, rotation, jacobian = model.tcp_pose_and_jacobian(q)
+    tcp_jacobian = dof_frame(rotation).T @ jacobian
+    lam_base = np.linalg.inv(jacobian @ np.linalg.solve(mass, jacobian.T))
+    projector = np.eye(7) - jacobian.T @ lam_base @ jacobian @ np.linalg.inv(mass)
+    k = np.asarray(stiffness, dtype=float)
+    d = 2.0 * np.asarray(damping, dtype=float) * np.sqrt(k * np.diag(tcp_inertia(model, q)))
+    null_d = 2.0 * null_damping * np.sqrt(null_stiffness * np.diag(mass))
+    k_joint = tcp_jacobian.T @ np.diag(k) @ tcp_jacobian + null_stiffness * projector
+    d_joint = (tcp_jacobian.T @ np.diag(d) @ tcp_jacobian + projector @ np.diag(null_d)
+               + np.diag(model.pin_model.damping))
+    w = 2.0 * math.pi * frequency
+    dq = np.linalg.solve(-w * w * mass + 1j * w * d_joint + k_joint, tcp_jacobian.T @ np.asarray(force))
+    return tcp_jacobian @ dq
 
 
 # ----------------------------------------------------------------------------------- sampling

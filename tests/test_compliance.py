@@ -13,13 +13,14 @@ All through the client over loopback with the manual clock. Tolerances and their
 
 from __future__ import annotations
 
+import math
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from compliance_fixtures import (  # noqa: F401  (make_sim is a fixture)
-    make_sim, report, rotation_vector, sample, state_pose, tcp_frame_offset,
+    make_sim, report, rotation_vector, sample, state_pose, tcp_frame_offset, tcp_inertia,
 )
 from cabinet_emulator.emulator import Emulator
 from libiiwa import CartesianDOF, CommandRejected, ControlMode, Error, ExecutionType, MotionType
@@ -104,6 +105,99 @@ def test_cartesian_rotational_stiffness_follows_the_dof_order_a_b_c(make_sim):
     error = measured / expected - 1.0
     report("Cartesian rotational K_ABC=(40,100,160)", f"relative errors (x,y,z) {np.round(error, 5).tolist()}")
     assert np.abs(error).max() < 0.03
+
+
+# At home the TCP rotation is diag(−1, 1, −1), its own transpose and inverse: a law that changed
+# frames with Rᵀ instead of R, or mixed up the axes, would pass there. These poses tilt the TCP so
+# that no axis is aligned with the base's.
+TILTED = {"tilted": np.radians([20.0, 50.0, -30.0, -70.0, 40.0, 80.0, 30.0]),
+          "tilted-2": np.radians([-40.0, 40.0, 45.0, -75.0, -35.0, 55.0, 70.0])}
+
+
+def _assert_tilted(rotation):
+    assert np.abs(rotation - rotation.T).max() > 0.5                 # R ≠ Rᵀ: the frame matters
+    assert np.abs(rotation).max() < 0.95                              # no TCP axis along a base axis
+
+
+@pytest.mark.parametrize("pose", list(TILTED))
+def test_translational_stiffness_acts_along_the_tcp_axes_at_tilted_poses(make_sim, pose):
+    sim = make_sim(home=TILTED[pose])
+    iiwa = sim.iiwa
+    stiffness = np.array([500.0, 1000.0, 2000.0])
+    iiwa.set_cartesian_stiffness(stiffness, (200.0,) * 3)
+    iiwa.set_control_mode(ControlMode.CARTESIAN_IMPEDANCE)
+    p0, r0 = state_pose(iiwa.state())
+    _assert_tilted(r0)
+    force_tcp = np.array([6.0, -8.0, 10.0])
+    sim.push("flange", np.concatenate([r0 @ force_tcp, np.zeros(3)]))
+    sim.advance(SETTLE)
+    p, r = state_pose(iiwa.state())
+    measured = tcp_frame_offset(p, p0, r0)
+    error = measured / (force_tcp / stiffness) - 1.0
+    report(f"Cartesian K=(500,1000,2000) at {pose}", f"relative errors {np.round(error, 5).tolist()}")
+    assert np.abs(error).max() < 0.03
+    assert np.abs(rotation_vector(r, r0)).max() < 2e-3                 # a force turns it hardly at all
+
+
+@pytest.mark.parametrize("pose", list(TILTED))
+def test_rotational_stiffness_acts_about_the_tcp_axes_at_tilted_poses(make_sim, pose):
+    sim = make_sim(home=TILTED[pose])
+    iiwa = sim.iiwa
+    k_abc = np.array([40.0, 100.0, 160.0])                              # about TCP z, y, x
+    iiwa.set_cartesian_stiffness((3000.0,) * 3, k_abc)
+    iiwa.set_control_mode(ControlMode.CARTESIAN_IMPEDANCE)
+    p0, r0 = state_pose(iiwa.state())
+    _assert_tilted(r0)
+    torque_xyz = np.array([0.8, -0.5, 0.4])                             # about TCP x (C), y (B), z (A)
+    sim.push("flange", np.concatenate([np.zeros(3), r0 @ torque_xyz]))
+    sim.advance(SETTLE)
+    _, r = state_pose(iiwa.state())
+    measured = rotation_vector(r, r0)
+    error = measured / (torque_xyz / k_abc[::-1]) - 1.0
+    report(f"Cartesian rotational K_ABC=(40,100,160) at {pose}", f"relative errors (x,y,z) {np.round(error, 5).tolist()}")
+    assert np.abs(error).max() < 0.03
+
+
+# A step of force on one soft DOF while the other five are stiff and critically damped: that DOF
+# then moves as one second-order system, mass Λ_ii (the operational-space inertia, TCP frame),
+# stiffness K, damping ratio ζ, so its overshoot is exp(−πζ/√(1−ζ²)) and its first peak comes at
+# π/(ω_n·√(1−ζ²)), ω_n = √(K/Λ_ii). The stiff DOFs are ≥ 3× faster (K ratio ≥ 10); their residual
+# coupling, the null space and the joints' friction add a little damping: measured ζ within
+# +0.05 of the set one and peak times within 7 % at these poses (at ζ = 0.3, where a factor of
+# √2 in the damping changes the overshoot from 37 % to 23 % or 53 %).
+STEP_POSES = {"home": None, "tilted": TILTED["tilted"]}
+
+
+@pytest.mark.parametrize("pose", list(STEP_POSES))
+@pytest.mark.parametrize("dof", list(CartesianDOF))
+def test_cartesian_damping_ratio_from_a_step_response(make_sim, dof, pose):
+    zeta = 0.3
+    sim = make_sim(home=STEP_POSES[pose])
+    iiwa = sim.iiwa
+    stiffness = np.array([5000.0] * 3 + [300.0] * 3)
+    damping = np.ones(6)
+    stiffness[dof] = 500.0 if dof <= CartesianDOF.Z else 20.0
+    damping[dof] = zeta
+    iiwa.set_cartesian_stiffness(stiffness[:3], stiffness[3:], 100.0)
+    iiwa.set_cartesian_damping(damping[:3], damping[3:], 0.7)
+    step = np.zeros(6)
+    step[dof] = 5.0 if dof <= CartesianDOF.Z else 0.5                   # N or Nm
+    iiwa.set_cartesian_additional_control_force(step[:3], step[3:])
+    inertia = tcp_inertia(sim.model, sim.world.q)[dof, dof]
+    iiwa.set_control_mode(ControlMode.CARTESIAN_IMPEDANCE)              # the step starts now
+    start = sim.world.time
+    trace = sample(sim, 3.0, 0.001, probe=lambda s: s.controller.last_deviation[dof])
+    x = trace.extra[:, 0] / (step[dof] / stiffness[dof])                 # 1 = the static deflection
+    peak = int(np.argmax(x))
+    overshoot, peak_time = x[peak] - 1.0, trace.time[peak] - start
+    measured_zeta = -math.log(overshoot) / math.hypot(math.pi, math.log(overshoot))
+    natural = math.sqrt(stiffness[dof] / inertia)
+    expected_peak_time = math.pi / (natural * math.sqrt(1.0 - zeta * zeta))
+    report(f"step on {dof.name} at {pose}: Λ_ii {inertia:.4f}", f"overshoot {overshoot * 100:.1f} % → ζ {measured_zeta:.3f} "
+           f"(set {zeta}), first peak {peak_time * 1e3:.0f} ms (second-order {expected_peak_time * 1e3:.0f} ms)")
+    assert abs(x[-100:].mean() - 1.0) < 0.01                            # it settles at F/K (3 s: < 0.2 % left)
+    assert zeta - 0.01 < measured_zeta < zeta + 0.06
+    assert abs(peak_time / expected_peak_time - 1.0) < 0.08
 
 
 # ------------------------------------------------------------------- joint impedance (42)
