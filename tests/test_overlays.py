@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from compliance_fixtures import (  # noqa: F401  (make_sim is a fixture)
-    fit_sine, make_sim, report, sample, spectrum_peak, state_pose, tcp_frame_offset,
+    fit_sine, make_sim, predicted_response, report, sample, spectrum_peak, state_pose, tcp_frame_offset,
 )
 from libiiwa import CartesianDOF, CartesianPlane, ControlInterface, ControlMode, MotionType
 from cabinet_emulator.parameters import PLANE_AXES
@@ -23,6 +23,10 @@ from cabinet_emulator.parameters import PLANE_AXES
 K = 1000.0
 SETTLE = 1.0
 WINDOW = 4.0
+# Measured amplitudes against what protocol.md's law predicts for the arm (linearised at the pose
+# the overlay starts from): the linearisation is exact to < 0.1 % at mm amplitudes; motions during
+# the overlay (≤ 12° on A1, 0.1 m of LIN) change the arm's inertia at the TCP by ≲ 1 %.
+AMPLITUDE_TOLERANCE = 0.03
 
 
 def _start(sim, configure):
@@ -30,6 +34,16 @@ def _start(sim, configure):
     configure(iiwa)
     iiwa.set_control_mode(ControlMode.CARTESIAN_SINE_IMPEDANCE)
     return iiwa
+
+
+def _predicted(sim, dof, frequency, amplitude, stiffness=K):
+    """|TCP motion| per translational axis [m] of a sine of ``amplitude`` on ``dof`` at its
+    stiffness, the other DOFs at the factory's defaults (2000 N/m, 200 Nm/rad, ζ = 0.7)."""
+    k = np.array([2000.0] * 3 + [200.0] * 3)
+    k[dof] = stiffness
+    force = np.zeros(6)
+    force[dof] = amplitude
+    return np.abs(predicted_response(sim.model, sim.world.q, k, np.full(6, 0.7), force, frequency))[:3]
 
 
 def _overlay_force(sim):
@@ -42,6 +56,7 @@ def _overlay_force(sim):
 @pytest.mark.parametrize("frequency", [0.75, 3.0, 6.0])
 def test_sine_overlay_moves_the_tcp_at_its_frequency(make_sim, frequency):
     sim = make_sim()
+    expected = _predicted(sim, CartesianDOF.X, frequency, 10.0)
     _start(sim, lambda i: i.overlay_sine_pattern(CartesianDOF.X, frequency, 10.0, K))
     sim.advance(SETTLE)
     trace = sample(sim, WINDOW)
@@ -49,14 +64,15 @@ def test_sine_overlay_moves_the_tcp_at_its_frequency(make_sim, frequency):
     peak, resolution, _, _ = spectrum_peak(trace.time, x[:, 0])
     amplitude, _, _ = fit_sine(trace.time, x[:, 0], frequency)
     others = [fit_sine(trace.time, x[:, axis], frequency)[0] for axis in (1, 2)]
-    report(f"sine X {frequency} Hz", f"peak {peak:.3f} Hz (res {resolution:.3f}), amplitude {amplitude * 1e3:.3f} mm, "
-                                     f"y/z at f {np.round(np.array(others) * 1e3, 3).tolist()} mm")
+    report(f"sine X {frequency} Hz", f"peak {peak:.3f} Hz (res {resolution:.3f}), amplitude {amplitude * 1e3:.3f} mm "
+                                     f"(law {expected[0] * 1e3:.3f}), y/z at f {np.round(np.array(others) * 1e3, 3).tolist()} "
+                                     f"mm (law {np.round(expected[1:] * 1e3, 3).tolist()})")
     assert abs(peak - frequency) <= resolution
-    assert amplitude > 1e-4
+    assert abs(amplitude / expected[0] - 1.0) < AMPLITUDE_TOLERANCE
     # The stiffness is diagonal in the TCP frame but the arm's inertia is not, and the controller
     # does not decouple it: above the natural frequency (inertia-dominated) a force on X also moves
-    # Z (measured 35 % at 3 Hz at home). The driven axis still moves most.
-    assert max(others) < amplitude
+    # Z (35 % at 3 Hz at home), as the law predicts. 1 µm: the residual transient after 1 s.
+    assert np.all(np.abs(np.array(others) - expected[1:]) < AMPLITUDE_TOLERANCE * expected[1:] + 1e-6)
 
 
 @pytest.mark.parametrize("plane", list(CartesianPlane))
@@ -173,6 +189,44 @@ def test_bias_offsets_the_oscillation(make_sim):
     assert abs(a8 / a0 - 1.0) < 0.03     # the 8 mm offset changes the arm's inertia at the TCP a little
 
 
+def test_the_bias_is_not_enveloped_while_the_amplitude_rises_and_falls(make_sim):
+    """F = bias + e(t)·A·sin(2πft) (protocol.md §4.5): the bias acts in full from the start,
+    through the rise and the fall and on after the fall until the total time; only the
+    oscillation follows the envelope e(t)."""
+    frequency, amplitude, bias = 3.0, 10.0, 8.0
+    rise, hold, fall, total = 1.0, 1.0, 1.0, 4.0
+    sim = make_sim()
+
+    def configure(i):
+        i.overlay_sine_pattern(CartesianDOF.Z, frequency, amplitude, K)
+        i.set_cartesian_bias((0.0, 0.0, bias), (0.0,) * 3)
+        i.set_cartesian_rise_time(rise)
+        i.set_cartesian_hold_time(hold)
+        i.set_cartesian_fall_time(fall)
+        i.set_cartesian_total_time(total)
+
+    _start(sim, configure)
+    start = sim.world.time
+    trace = sample(sim, total + 0.5, probe=_overlay_force)
+    t = trace.time - start - 1e-3        # the probe sees the pattern at the last tick's start
+    force, z = trace.extra[:, 2], trace.deflection()[:, 2]
+    envelope = np.clip(np.minimum(t / rise, (rise + hold + fall - t) / fall), 0.0, 1.0)
+    oscillation = envelope * amplitude * np.sin(2 * math.pi * frequency * t)
+    running = t < total
+    report("bias 8 N under a 10 N sine rising 1 s, holding 1 s, falling 1 s, total 4 s",
+           f"max |F − bias − e·A·sin| {np.abs(force - bias - oscillation)[running].max():.2e} N")
+    np.testing.assert_allclose(force[running], bias + oscillation[running], atol=1e-9)
+    assert (force[~running] == 0.0).all()
+    # The arm feels it: through the fall the TCP oscillates about bias/K, not e(t)·bias/K (half of
+    # it mid-fall); a ramp of the 3 Hz motion shifts a mean by < 2 %.
+    falling = (t > rise + hold + 1 / frequency) & (t < rise + hold + fall - 1 / frequency)
+    after_fall = (t > rise + hold + fall + 0.5) & running            # bias alone, settled
+    report("deflection about bias/K = 8 mm", f"through the fall {z[falling].mean() * 1e3:.3f} mm, "
+                                              f"after it {z[after_fall].mean() * 1e3:.4f} mm")
+    assert abs(z[falling].mean() / (bias / K) - 1.0) < 0.05
+    assert abs(z[after_fall].mean() / (bias / K) - 1.0) < 0.01
+
+
 def test_position_limit_bounds_the_deflection(make_sim):
     limit_mm, force = 5.0, 20.0
     sim = make_sim()
@@ -254,18 +308,26 @@ def _oscillation_at(trace, frequency, axis=0):
     return peak, resolution, amplitude
 
 
+def _assert_oscillates(name, trace, frequency, expected, axis=0):
+    """At ``frequency`` on ``axis``, with the amplitude the law predicts (``expected``, per axis)."""
+    peak, resolution, amplitude = _oscillation_at(trace, frequency, axis)
+    report(name, f"peak {peak:.3f} Hz, amplitude {amplitude * 1e3:.3f} mm (law {expected[axis] * 1e3:.3f})")
+    assert abs(peak - frequency) <= resolution
+    assert abs(amplitude / expected[axis] - 1.0) < AMPLITUDE_TOLERANCE
+
+
 def test_overlay_runs_while_holding_after_selecting_the_mode(make_sim):
     sim = make_sim()
+    expected = _predicted(sim, CartesianDOF.X, 3.0, 10.0)
     _start(sim, lambda i: i.overlay_sine_pattern(CartesianDOF.X, 3.0, 10.0, K))
     sim.advance(5.0)                                   # no motion ever started: the hold carries it
-    peak, resolution, amplitude = _oscillation_at(sample(sim, 2.0), 3.0)
-    report("overlay while holding (5 s after 304→44)", f"peak {peak} Hz, amplitude {amplitude * 1e3:.3f} mm")
-    assert abs(peak - 3.0) <= resolution and amplitude > 5e-4
+    _assert_oscillates("overlay while holding (5 s after 304→44)", sample(sim, 2.0), 3.0, expected)
 
 
 @pytest.mark.parametrize("motion", ["ptp", "lin"])
 def test_overlay_runs_during_a_motion_and_stops_at_its_end(make_sim, motion):
     sim = make_sim()
+    expected = _predicted(sim, CartesianDOF.X, 4.0, 10.0)
     iiwa = _start(sim, lambda i: i.overlay_sine_pattern(CartesianDOF.X, 4.0, 10.0, K))
     if motion == "ptp":
         iiwa.set_desired_joint_velocity_rel(0.05)
@@ -277,13 +339,11 @@ def test_overlay_runs_during_a_motion_and_stops_at_its_end(make_sim, motion):
     sim.advance(0.5)
     during = sample(sim, 2.0)
     assert iiwa.state().has_active_motion
-    peak, resolution, amplitude = _oscillation_at(during, 4.0)
+    _assert_oscillates(f"overlay during a {motion}", during, 4.0, expected)
     sim.run_until_idle()
     sim.advance(1.5)
     after = np.abs(sample(sim, 0.5).deflection()).max()
-    report(f"overlay during a {motion}", f"peak {peak} Hz, amplitude {amplitude * 1e3:.3f} mm; "
-                                        f"1.5 s after the end {after * 1e6:.2f} µm")
-    assert abs(peak - 4.0) <= resolution and amplitude > 5e-4
+    report(f"overlay after a {motion}", f"1.5 s after the end {after * 1e6:.2f} µm")
     assert after < 1e-5
 
 
@@ -294,20 +354,20 @@ def test_stay_active_keeps_the_overlay_after_the_motion(make_sim):
         i.overlay_sine_pattern(CartesianDOF.X, 4.0, 10.0, K)
         i.set_cartesian_stay_active_until_pattern_finished(True)
 
+    expected = _predicted(sim, CartesianDOF.X, 4.0, 10.0)
     iiwa = _start(sim, configure)
     iiwa.set_desired_joint_velocity_rel(0.2)
     iiwa.command_joint_position(np.array(iiwa.state().joint_position) + np.radians([5.0, 0, 0, 0, 0, 0, 0]))
     sim.run_until_idle()
     sim.advance(1.0)
-    peak, resolution, amplitude = _oscillation_at(sample(sim, 2.0), 4.0)
-    report("overlay after the motion with 239", f"peak {peak} Hz, amplitude {amplitude * 1e3:.3f} mm")
-    assert abs(peak - 4.0) <= resolution and amplitude > 5e-4
+    _assert_oscillates("overlay after the motion with 239", sample(sim, 2.0), 4.0, expected)
 
 
 def test_overlay_runs_in_the_servo_interface_across_targets(make_sim):
     sim = make_sim()
     iiwa = sim.iiwa
     iiwa.set_control_interface(ControlInterface.SERVO)
+    expected = _predicted(sim, CartesianDOF.Z, 4.0, 10.0)
     _start(sim, lambda i: i.overlay_sine_pattern(CartesianDOF.Z, 4.0, 10.0, K))
     q = np.array(iiwa.state().joint_position)
     iiwa.command_joint_position(q + np.radians([3.0, 0, 0, 0, 0, 0, 0]))
@@ -315,8 +375,5 @@ def test_overlay_runs_in_the_servo_interface_across_targets(make_sim):
     iiwa.command_joint_position(q - np.radians([3.0, 0, 0, 0, 0, 0, 0]))      # re-target: same motion
     sim.advance(0.5)
     trace = sample(sim, 2.0)
-    peak, resolution, amplitude = _oscillation_at(trace, 4.0, axis=2)
-    state = iiwa.state()
-    report("overlay in the servo interface", f"peak {peak} Hz, amplitude {amplitude * 1e3:.3f} mm")
-    assert state.has_active_motion
-    assert abs(peak - 4.0) <= resolution and amplitude > 5e-4
+    assert iiwa.state().has_active_motion
+    _assert_oscillates("overlay in the servo interface", trace, 4.0, expected, axis=2)
