@@ -32,7 +32,7 @@ from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
 from cabinet_emulator.emulator import Emulator
 from libiiwa import LibIiwa
 from libiiwa.protocol import (
-    CartesianDOF, CartesianPlane, ControlInterface, ControlMode, ExecutionType, MotionType,
+    CartesianDOF, CartesianPlane, ControlInterface, ControlMode, Error, ExecutionType, MotionType,
 )
 from test_fuzz import POSITION_MARGIN, VELOCITY_MARGIN, PlantWatch, UnexpectedErrors
 
@@ -303,6 +303,77 @@ SAFETY_SETTINGS = settings(
 
 TestSafety = Safety.TestCase
 TestSafety.settings = SAFETY_SETTINGS
+
+
+class TickLog:
+    """Every control tick's joint speeds and accelerations, and the first tick after which the
+    cabinet reported an asynchronous error (the safety stop)."""
+
+    def __init__(self, emulator: Emulator) -> None:
+        self.emulator = emulator
+        self.speed, self.acceleration, self.commanded = [], [], []
+        self.stopped_at = None
+        clock = emulator.cabinet.clock
+        self._tick, clock.tick = clock.tick, self._logged_tick
+
+    def _logged_tick(self) -> None:
+        self._tick()
+        world, arm = self.emulator.world, self.emulator.arm
+        self.speed.append(world.qd)
+        self.acceleration.append(world.qdd)
+        self.commanded.append(arm.reference.qd.copy())
+        if self.stopped_at is None and self.emulator.cabinet.settings.last_error == Error.ASYNCHRONOUS_MOTION_ERROR:
+            self.stopped_at = len(self.speed) - 1
+
+
+def test_the_supervision_stops_a_runaway_joint_at_the_tick_it_nears_its_rated_speed():
+    """20 N on a DOF of zero stiffness accelerates the arm without bound. The supervision must stop
+    it at the first tick where a joint, faster than commanded, is at (or would within the next
+    tick reach) 97 % of its rated speed: not later, and before the plant's speed saturation (the
+    last resort behind it, which would hold a joint at exactly v_max) ever engages."""
+    emulator = Emulator(scene="none").start()
+    try:
+        iiwa = emulator.client(timeout=60.0)
+        log = TickLog(emulator)
+        v_max, dt = emulator.model.v_max, emulator.arm.dt
+        assert iiwa.overlay_desired_force(CartesianDOF.Z, 20.0, 0.0)
+        assert iiwa.set_control_mode(ControlMode.CARTESIAN_SINE_IMPEDANCE)
+        emulator.advance(2.0)
+        assert log.stopped_at is not None, "no safety stop"
+        assert "safety stop" in emulator.cabinet.last_refusal
+        speed, reach = np.abs(np.array(log.speed)), np.array(log.speed) + np.array(log.acceleration) * dt
+        near = np.maximum(speed, np.abs(reach)) / v_max                   # this tick's or the next one's
+        k = log.stopped_at
+        joint = int(emulator.cabinet.last_refusal.split("joint A")[1].split()[0]) - 1
+        assert near[k, joint] >= 0.97                                      # it stopped for a reason …
+        assert (near[:k] < 0.97).all(), "it should have stopped earlier"   # … at the first chance
+        assert np.abs(np.array(log.commanded)[k - 1]).max() == 0.0          # holding: nothing commanded
+        assert (speed / v_max).max() < 0.99                                # never near the saturation
+        emulator.advance(1.0)
+        state = iiwa.state()
+        assert not state.has_active_motion
+        assert np.abs(state.joint_velocity).max() < 1e-3                   # braked to rest
+        report_line = f"stopped at t = {k * dt:.3f} s on A{joint + 1} ({near[k, joint]:.3f} × v_max)"
+        print(f"\n[measured] supervision: {report_line}, peak {(speed / v_max).max():.3f} × v_max")
+    finally:
+        emulator.close()
+
+
+def test_the_supervision_lets_a_planned_full_speed_ptp_use_the_rated_speed():
+    """A PTP at full speed cruises at v_max by plan: commanded, so no safety stop."""
+    emulator = Emulator(scene="none").start()
+    try:
+        iiwa = emulator.client(timeout=60.0)
+        log = TickLog(emulator)
+        target = emulator.cabinet.home + np.array([1.5, -0.5, 1.0, 0.8, 1.2, -0.9, 2.0])
+        assert iiwa.command_joint_position(target)
+        emulator.advance(4.0)
+        assert log.stopped_at is None
+        state = iiwa.state()
+        assert state.last_error == Error.NO_ERROR and not state.has_active_motion
+        assert np.abs(np.array(log.speed)[:, 0]).max() / emulator.model.v_max[0] > 0.99   # A1 paces the PTP
+    finally:
+        emulator.close()
 
 
 def _stop_after_a_ptp(mode: ControlMode, configure=lambda iiwa: None):
