@@ -96,8 +96,10 @@ def _eq(value, expected):
 
 # (code, arguments, check(emulator) → bool). Values are chosen to survive float32 exactly.
 VALID = [
-    (101, [], lambda e: True),
-    (101, [N, INF, -1], lambda e: True),           # 101 ignores its arguments
+    # 101 moves nothing and stores nothing, and ignores its arguments (braking: the stop tests).
+    (101, [], lambda e: not e.arm.motion_active and settings_snapshot(e.cabinet) == settings_snapshot_of_defaults()),
+    (101, [N, INF, -1], lambda e: not e.arm.motion_active
+     and settings_snapshot(e.cabinet) == settings_snapshot_of_defaults()),
     (201, [0.5], lambda e: _s(e).joint_velocity_rel == 0.5),
     (201, [1.0], lambda e: _s(e).joint_velocity_rel == 1.0),
     (201, [0.0009765625], lambda e: _s(e).joint_velocity_rel == 0.0009765625),

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from cabinet_emulator import Emulator
-from libiiwa import Command, ControlInterface, ControlMode, Error, ExecutionType, MotionType
+from libiiwa import Command, CommunicationMode, ControlInterface, ControlMode, Error, ExecutionType, MotionType
 from libiiwa.transforms import abc_to_matrix, abc_to_quaternion, quaternion_to_matrix
 from ros_bridge import Bridge, BridgeConfig, ErrorCode
 from ros_bridge.core import GOAL_ACTIVE
@@ -262,7 +262,8 @@ def dof(**values):
 S = lambda emulator: emulator.cabinet.settings          # noqa: E731
 C = lambda emulator: emulator.cabinet.conditions        # noqa: E731
 
-#: (service, request, check of the emulator afterwards). Every service appears here at least once.
+#: (service, request, check of the emulator afterwards, or for a query the reply it must give).
+#: Every service appears here at least once.
 VALID = [
     ("set_desired_joint_velocity_rel", {"data": 0.25}, lambda e: S(e).joint_velocity_rel == 0.25),
     ("set_desired_joint_acceleration_rel", {"data": 0.5}, lambda e: S(e).joint_acceleration_rel == 0.5),
@@ -322,7 +323,7 @@ VALID = [
     ("set_motion_type", {"data": "lin_rel"}, lambda e: S(e).motion_type == MotionType.LIN_REL),
     ("set_control_mode", {"data": "Joint_Impedance"}, lambda e: S(e).control_mode == ControlMode.JOINT_IMPEDANCE),
     ("set_execution_type", {"data": "synchronous"}, lambda e: S(e).execution_type == ExecutionType.SYNCHRONOUS),
-    ("set_communication_mode", {"data": "on-demand"}, lambda e: True),
+    ("set_communication_mode", {"data": "on-demand"}, lambda e: S(e).communication_mode == CommunicationMode.ON_DEMAND),
     ("set_tool", {"index": 0}, lambda e: S(e).tool == 0),
     ("command_joint_position", {"name": ["iiwa_joint_1"], "position": [0.3]},
      lambda e: e.cabinet.arm.q[0] == pytest.approx(0.3, abs=1e-3)),
@@ -332,10 +333,11 @@ VALID = [
                                  "end_position": {"x": 0.45, "y": 0.0, "z": 0.397}},
      lambda e: e.cabinet.arm.tcp_pose()[0] == pytest.approx([0.45, 0.0, 0.397], abs=5e-4)),
     ("command_stop", {}, lambda e: not e.cabinet.arm.motion_active),
-    ("last_error", {}, lambda e: True),
-    ("has_fired_condition", {}, lambda e: True),
-    ("is_ready_to_move", {}, lambda e: True),
-    ("has_active_motion", {}, lambda e: True),
+    # Queries change nothing: what they answer (on a fresh session) is the check.
+    ("last_error", {}, {"error_code": Error.NO_ERROR}),
+    ("has_fired_condition", {}, {"data": False}),
+    ("is_ready_to_move", {}, {"data": True}),
+    ("has_active_motion", {}, {"data": False}),
 ]
 
 
@@ -344,6 +346,9 @@ def test_every_service_with_a_valid_request_changes_the_emulator(emulator, bridg
     reply = bridge.call_service(name, request_)
     assert reply.success, reply.message
     assert reply.message == ""
+    if not callable(check):
+        assert reply.response == check
+        return
     emulator.advance(3.0)
     with emulator.cabinet.lock:
         assert check(emulator)
