@@ -10,8 +10,9 @@ time appears only as the bound of one exchange (``WAIT``), so that a bug fails i
   from the plant; ``tcp_frame_offset`` / ``rotation_vector`` express a pose relative to another in
   that pose's TCP frame, where the impedance controllers define their DOFs;
 * ``spectrum_peak`` / ``fit_sine`` analyse a sampled signal;
-* ``tcp_inertia`` / ``predicted_response``: what protocol.md's Cartesian impedance law predicts
-  (the operational-space inertia, the steady-state response to a sinusoidal force);
+* ``tcp_inertia`` / ``predicted_response`` / ``predicted_motion``: what protocol.md's Cartesian
+  impedance law predicts (the operational-space inertia, the steady-state TCP and joint motion
+  under a sinusoidal force);
 * ``report`` prints a measured number (run pytest with ``-s`` to see them) and keeps it in REPORT.
 """
 
@@ -32,7 +33,7 @@ from libiiwa.transforms import abc_to_matrix
 
 __all__ = ["WAIT", "DT", "Sim", "make_sim", "Samples", "sample", "tcp_frame_offset", "rotation_vector",
            "spectrum_peak", "fit_sine", "report", "REPORT", "state_pose", "peg_contacts", "dof_frame",
-           "tcp_inertia", "predicted_response"]
+           "tcp_inertia", "predicted_response", "predicted_motion"]
 
 #: Wall-clock bound of one exchange (s): only there so that a bug fails instead of hanging.
 WAIT = 30.0
@@ -182,8 +183,15 @@ def predicted_response(model, q, stiffness, damping, force, frequency, null_stif
                        null_damping=0.7) -> np.ndarray:
     """Steady-state TCP motion [m, rad; complex, TCP-frame DOF order] under a sinusoidal TCP-frame
     force (complex amplitudes, N and Nm) at ``frequency`` [Hz], from protocol.md §4.5's Cartesian
-    impedance law linearised at q: the spring K and the damping 2ζ√(K·Λ_ii) per DOF, the null
-    space K_n, 2ζ_n√(K_n·M_ii) through the projector I − JᵀΛJM⁻¹, and the joints' own damping.
+    impedance law linearised at q (see predicted_motion)."""
+    return predicted_motion(model, q, stiffness, damping, force, frequency, null_stiffness, null_damping)[0]
+
+
+def predicted_motion(model, q, stiffness, damping, force, frequency, null_stiffness=100.0,
+                     null_damping=0.7):
+    """(TCP motion as predicted_response, joint motion [rad; complex]) under a sinusoidal force,
+    from the documented law linearised at q: the spring K and the damping 2ζ√(K·Λ_ii) per DOF, the
+    null space K_n, 2ζ_n√(K_n·M_ii) through the projector I − JᵀΛJM⁻¹, and the joints' own damping.
     Written from the documented law, not from the controller's code, and exact for small motions."""
     mass = model.mass_matrix(q)
     _, rotation, jacobian = model.tcp_pose_and_jacobian(q)
@@ -198,7 +206,7 @@ def predicted_response(model, q, stiffness, damping, force, frequency, null_stif
                + np.diag(model.pin_model.damping))
     w = 2.0 * math.pi * frequency
     dq = np.linalg.solve(-w * w * mass + 1j * w * d_joint + k_joint, tcp_jacobian.T @ np.asarray(force))
-    return tcp_jacobian @ dq
+    return tcp_jacobian @ dq, dq
 
 
 # ----------------------------------------------------------------------------------- sampling
