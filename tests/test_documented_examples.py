@@ -78,14 +78,19 @@ def joint_speeds(model, q, stiffness, force, frequency) -> np.ndarray:
     return np.abs(2.0 * math.pi * frequency * dq) / model.v_max
 
 
-def _x_amplitude(run, frequency, seconds=2.0):
-    emulator, trace, times = run.emulator, [], []
-    controller = emulator.arm.controller
-    for _ in range(int(seconds / 0.002)):
-        run.advance(0.002)
+def _sine_on_x(r, frequency, force):
+    """A sine overlay on X at 500 N/m, 3 s to settle, 2 s measured: (the X amplitude, the law's) [m]."""
+    expected = abs(predicted_response(r.model, r.emulator.world.q, _stiffness(), np.full(6, 0.7),
+                                      [force, 0, 0, 0, 0, 0], frequency)[0])
+    assert r.iiwa.overlay_sine_pattern(CartesianDOF.X, frequency, force, SOFT)
+    r.select()
+    r.advance(3.0)
+    emulator, trace, times = r.emulator, [], []
+    for _ in range(1000):
+        r.advance(0.002)
         times.append(emulator.world.time)
-        trace.append(controller.last_deviation[0])
-    return fit_sine(np.array(times), np.array(trace), frequency)[0]
+        trace.append(emulator.arm.controller.last_deviation[0])
+    return fit_sine(np.array(times), np.array(trace), frequency)[0], expected
 
 
 def _stiffness(x=SOFT, y=DEFAULT[1]):
@@ -99,13 +104,8 @@ def _stiffness(x=SOFT, y=DEFAULT[1]):
 def test_the_documented_sine_runs_within_the_rated_speeds_with_the_predicted_amplitude(run):
     """overlay_sine_pattern(X, 2 Hz, 50 N, 500 N/m): 20.9 mm, A4 at 0.72 × rated."""
     r = run()
-    expected = np.abs(predicted_response(r.model, r.emulator.world.q, _stiffness(), np.full(6, 0.7),
-                                         [50.0, 0, 0, 0, 0, 0], 2.0))[0]
     assert joint_speeds(r.model, r.emulator.world.q, _stiffness(), [50.0, 0, 0, 0, 0, 0], 2.0).max() < 0.8
-    assert r.iiwa.overlay_sine_pattern(CartesianDOF.X, 2.0, 50.0, SOFT)
-    r.select()
-    r.advance(3.0)
-    amplitude = _x_amplitude(r, 2.0)
+    amplitude, expected = _sine_on_x(r, 2.0, 50.0)
     print(f"\n[measured] documented sine: {amplitude * 1e3:.2f} mm (law {expected * 1e3:.2f}), peak A4 "
           f"{r.peak[3]:.3f} × rated")
     assert r.stopped_at is None, r.emulator.cabinet.last_refusal
@@ -134,12 +134,7 @@ def test_at_the_resonance_the_amplitude_is_the_one_the_damping_ratio_gives(run):
     """20 N at 1 Hz: within the rated speeds; at the resonance the amplitude is ≈ F/(K·2ζ), so a
     wrong damping shows up one to one."""
     r = run()
-    force = [20.0, 0, 0, 0, 0, 0]
-    expected = np.abs(predicted_response(r.model, r.emulator.world.q, _stiffness(), np.full(6, 0.7), force, 1.0))[0]
-    assert r.iiwa.overlay_sine_pattern(CartesianDOF.X, 1.0, 20.0, SOFT)
-    r.select()
-    r.advance(3.0)
-    amplitude = _x_amplitude(r, 1.0)
+    amplitude, expected = _sine_on_x(r, 1.0, 20.0)
     print(f"\n[measured] sine at the resonance, 20 N: {amplitude * 1e3:.2f} mm (law {expected * 1e3:.2f}; "
           f"F/K/(2ζ) = {20 / SOFT / 1.4 * 1e3:.1f})")
     assert r.stopped_at is None
