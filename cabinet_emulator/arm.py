@@ -9,14 +9,18 @@ velocity and acceleration).
 from __future__ import annotations
 
 import logging
+import math
 from typing import Callable, List, Optional
 
 import numpy as np
+
+from libiiwa.transforms import rotation_angle
 
 from .control import PositionController
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
+    solve_step,
 )
 
 __all__ = ["Arm"]
@@ -39,6 +43,11 @@ POSTURE_IK_TICKS = 10
 # Position control tracks even a full-speed PTP to ~1.2e-4 rad: an arm farther than this from its
 # reference when a motion starts is blocked (by contact, or where a safety stop braked it there).
 BLOCKED_DEVIATION = 1e-3  # rad
+
+# A Cartesian servo target is checked along its line at this spacing, coarser than a LIN's knots
+# (which also shape its joint path): one IK for a streamed target, 1-2 cm away, and every 2 cm on
+# a long line is still far finer than the workspace's holes (the base column is 0.2 m wide).
+SERVO_CHECK_STEP = (0.02, math.radians(4.0))  # m, rad
 
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
@@ -239,8 +248,12 @@ class Arm:
         else:
             start_position, start_rotation = servo.reference.position, servo.reference.rotation
             posture = self._tracker.reference.q
-        line = CartesianLin(start_position, start_rotation, position, rotation, cartesian)
-        solve_path(line, self.model, posture)
+        if np.linalg.norm(position - start_position) <= SERVO_CHECK_STEP[0] and \
+                rotation_angle(start_rotation, rotation) <= SERVO_CHECK_STEP[1]:
+            solve_step(self.model, position, rotation, posture, where="at the servo target")   # one sample: the end
+        else:
+            line = CartesianLin(start_position, start_rotation, position, rotation, cartesian)
+            solve_path(line, self.model, posture, step_length=SERVO_CHECK_STEP[0], step_angle=SERVO_CHECK_STEP[1])
         if servo is None:
             servo = CartesianServo(start_position, start_rotation, cartesian, minimum_duration=0.001)
             servo.set_target(position, rotation)

@@ -23,7 +23,7 @@ from .base import (
 )
 from .joint import JointPtp, Brake
 from .cartesian import CartesianLin, CartesianCirc, lin_rel_goal
-from .tracking import CartesianToJoint, plan_cartesian_motion, PlannedCartesianMotion, solve_path
+from .tracking import CartesianToJoint, plan_cartesian_motion, PlannedCartesianMotion, solve_path, solve_step
 from .servo import JointServo, CartesianServo
 
 __all__ = [
@@ -44,6 +44,7 @@ __all__ = [
     "CartesianToJoint",
     "plan_cartesian_motion",
     "solve_path",
+    "solve_step",
     "PlannedCartesianMotion",
     "JointServo",
     "CartesianServo",

@@ -107,34 +107,41 @@ class PlannedCartesianMotion:
 
 
 def solve_path(motion: _PathMotion, model, q_start, max_step_jump: float = 0.25,
-               ik_tolerance: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """(u, q) at samples of a Cartesian path every CHECK_STEP_LENGTH / CHECK_STEP_ANGLE and at its
-    end, by IK seeded with the previous sample from q_start (u = 0); the arm can follow the path
-    only if they exist. Raises UnreachableTarget if a solution is missing, outside the joint
-    limits, or jumps by more than max_step_jump rad between samples (a singularity or a change of
-    arm configuration)."""
+               ik_tolerance: float = 1e-6, step_length: float = CHECK_STEP_LENGTH,
+               step_angle: float = CHECK_STEP_ANGLE) -> tuple[np.ndarray, np.ndarray]:
+    """(u, q) at samples of a Cartesian path every step_length / step_angle and at its end, by IK
+    seeded with the previous sample from q_start (u = 0); the arm can follow the path only if they
+    exist. Raises UnreachableTarget if a solution is missing, outside the joint limits, or jumps by
+    more than max_step_jump rad between samples (a singularity or a change of arm configuration)."""
     if not motion.length <= _MAX_PATH_LENGTH:   # NaN too (points so far apart the geometry overflowed)
         raise UnreachableTarget(f"a path of {motion.length} m is longer than any the arm can follow")
-    steps = max(1, math.ceil(motion.length / CHECK_STEP_LENGTH),
-                math.ceil(motion.angle / CHECK_STEP_ANGLE))
+    steps = max(1, math.ceil(motion.length / step_length), math.ceil(motion.angle / step_angle))
     u_knots = np.linspace(0.0, 1.0, steps + 1)
     knots_q = np.empty((steps + 1, N_AXES))
     knots_q[0] = q_start
     for k in range(1, steps + 1):
         position, rotation = motion.pose_at(u_knots[k])
-        q = model.ik(position, rotation, knots_q[k - 1], position_tolerance=ik_tolerance,
-                     rotation_tolerance=ik_tolerance)
-        where = f"at {100 * u_knots[k]:.1f} % of the path (TCP {np.round(position, 4).tolist()} m)"
-        if q is None:
-            raise UnreachableTarget(f"no IK solution {where}")
-        q = np.asarray(q, dtype=np.float64)
-        if not model.within_limits(q):
-            raise UnreachableTarget(f"IK solution outside the joint limits {where}")
-        if np.abs(q - knots_q[k - 1]).max() > max_step_jump:
-            raise UnreachableTarget(f"joint path jumps {where} (singularity or configuration "
-                                    f"change)")
-        knots_q[k] = q
+        knots_q[k] = solve_step(model, position, rotation, knots_q[k - 1], max_step_jump, ik_tolerance,
+                                f"at {100 * u_knots[k]:.1f} % of the path")
     return u_knots, knots_q
+
+
+def solve_step(model, position, rotation, q_previous, max_step_jump: float = 0.25,
+               ik_tolerance: float = 1e-6, where: str = "") -> np.ndarray:
+    """The joints placing the TCP at (position, rotation), one step of a path from q_previous: IK
+    seeded there, within the joint limits and no more than max_step_jump rad from it (else
+    UnreachableTarget, saying ``where``)."""
+    q = model.ik(position, rotation, q_previous, position_tolerance=ik_tolerance,
+                 rotation_tolerance=ik_tolerance)
+    if q is None:
+        raise UnreachableTarget(f"no IK solution {where} (TCP {np.round(position, 4).tolist()} m)")
+    q = np.asarray(q, dtype=np.float64)
+    if not model.within_limits(q):
+        raise UnreachableTarget(f"IK solution outside the joint limits {where} (TCP {np.round(position, 4).tolist()} m)")
+    if np.abs(q - q_previous).max() > max_step_jump:
+        raise UnreachableTarget(f"joint path jumps {where} (TCP {np.round(position, 4).tolist()} m: "
+                                f"singularity or configuration change)")
+    return q
 
 
 def plan_cartesian_motion(motion: _PathMotion, model, q_start, limits: JointLimits,
