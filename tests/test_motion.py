@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from cabinet_emulator.motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianReference, CartesianServo,
     CartesianToJoint, DegeneratePath, InvalidMotionParameter, JointLimits, JointPtp,
-    JointReference, JointServo, UnreachableTarget, lin_rel_goal, plan_cartesian_motion,
+    JointReference, JointServo, UnreachableTarget, lin_rel_goal, plan_cartesian_motion, solve_path,
+    solve_step,
 )
 from libiiwa.transforms import abc_to_matrix
 
@@ -474,6 +475,26 @@ def test_planner_refuses_paths_out_of_reach_or_off_the_start(model):
     elsewhere = CartesianLin(p0 + [0.01, 0, 0], r0, p0, r0, CART)
     with pytest.raises(InvalidMotionParameter, match="does not start"):
         plan_cartesian_motion(elsewhere, model, Q_HOME, limits)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_path_step_is_refused_when_out_of_reach_beyond_a_joint_limit_or_a_jump(model):
+    """solve_step, the rule of every sample of solve_path (LIN and CIRC plans, Cartesian servo
+    targets): the joints for the pose, near the previous ones, within the limits."""
+    p0, r0 = model.tcp_pose(Q_HOME)
+    q = solve_step(model, p0 + [0.01, 0.0, 0.0], r0, Q_HOME)
+    assert np.allclose(model.tcp_pose(q)[0], p0 + [0.01, 0.0, 0.0], atol=1e-6)
+    assert np.abs(q - Q_HOME).max() < 0.05
+    with pytest.raises(UnreachableTarget, match="no IK solution at the end"):
+        solve_step(model, p0 + [1.5, 0.0, 0.0], r0, Q_HOME, where="at the end")
+    with pytest.raises(UnreachableTarget, match="jumps"):     # a small step that needs a large turn
+        solve_step(model, p0, abc_to_matrix([0.5, 0.0, 0.0]) @ r0, Q_HOME, max_step_jump=0.1)
+    # The same line, sampled finer or coarser: every sample obeys the rule; the ends are exact.
+    line = CartesianLin(p0, r0, p0 + [0.0, 0.2, 0.0], r0, CART)
+    for step in (0.005, 0.02):
+        u, knots = solve_path(line, model, Q_HOME, step_length=step)
+        assert len(u) == round(0.2 / step) + 1 and u[-1] == 1.0
+        assert np.allclose(model.tcp_pose(knots[-1])[0], p0 + [0.0, 0.2, 0.0], atol=1e-6)
 
 
 @pytest.mark.parametrize("model", MODELS)
