@@ -32,7 +32,7 @@ def _peer_gone(sock: socket.socket) -> bool:
         return sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
     except (BlockingIOError, InterruptedError):
         return False
-    except OSError:
+    except (OSError, ValueError):   # ValueError: the socket was closed here (stop()), fd −1
         return True
 
 

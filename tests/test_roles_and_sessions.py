@@ -343,6 +343,31 @@ def test_a_peer_vanishing_mid_synchronous_motion_stops_the_arm_and_the_next_is_s
         assert np.allclose(state.joint_position, stopped, atol=1e-3)
 
 
+def test_closing_the_emulator_during_a_synchronous_motion_ends_its_server_thread_cleanly():
+    """stop() closes the peer's socket while the server thread waits for the motion and polls
+    whether the peer has gone: a closed socket (fd −1) is a gone peer, not an exception."""
+    failures = []
+    previous, threading.excepthook = threading.excepthook, failures.append
+    try:
+        emulator = Emulator(clock="realtime").start()
+        raw = socket.create_connection(emulator.address, timeout=5.0)
+        try:
+            start = np.array(raw_exchange(raw)[1:8])
+            assert raw_exchange(raw, Command.SET_EXECUTION_TYPE, ExecutionType.SYNCHRONOUS)[0] == 1.0
+            raw.sendall(struct.pack("!8f", Command.JOINT_POSITION, *(start + [1.5, 0, 0, 0, 0, 0, 0])))
+            assert wait_until(lambda: emulator.arm.motion_active, 5.0)
+            serving = [t for t in threading.enumerate() if t.name == "cabinet-peer"]
+            emulator.close()
+            for thread in serving:
+                thread.join(5.0)
+                assert not thread.is_alive()
+        finally:
+            raw.close()
+    finally:
+        threading.excepthook = previous
+    assert not failures, [f.exc_value for f in failures]
+
+
 @pytest.mark.parametrize("sent", [1, 16, 31])
 def test_a_peer_vanishing_mid_frame_leaves_the_emulator_serving(sent):
     with Emulator() as emulator:
