@@ -44,7 +44,7 @@ from typing import List, Mapping, Optional, Sequence
 import numpy as np
 
 from libiiwa.arguments import JOINT_LIMITS
-from libiiwa.protocol import Error
+from libiiwa.protocol import Error, snap_to_limits
 from libiiwa.state import RobotState
 
 from .interpolation import JointSpline
@@ -266,6 +266,8 @@ class TrajectoryFollower:
             raise GoalRejected(ErrorCode.INVALID_GOAL, f"time_from_start must be ≥ 0 and strictly increasing, "
                                                        f"got {np.round(times, 6).tolist()} s")
         joints = np.array([known[n] for n in names])
+        # A point at a limit that went through float32 may lie a rounding step beyond it: the limit.
+        positions = snap_to_limits(positions, -JOINT_LIMITS[joints], JOINT_LIMITS[joints])[0]
         stamp = seconds(trajectory.get("header", {}).get("stamp", 0.0))
         s = self.settings
         path_p, path_v, _ = self._tolerances(goal.get("path_tolerance", ()), names, "path_tolerance",
