@@ -19,7 +19,7 @@ LIBIIWA = Path(__file__).resolve().parents[1] / "libiiwa"
 IN_NUMPY_1_21 = {
     "abs", "array", "asarray", "atleast_1d", "concatenate", "degrees", "dtype", "errstate", "flatnonzero",
     "float32", "float64", "isfinite", "isinf", "isnan", "linalg", "linalg.norm", "ndarray", "radians", "trace",
-    "zeros",
+    "spacing", "where", "zeros",
 }
 
 #: Keywords numpy functions gained after 1.21 (method= 1.22, equal_nan= 1.24, copy= on asarray and
