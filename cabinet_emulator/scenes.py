@@ -39,6 +39,12 @@ SLOT_DEFAULTS = dict(
     static_friction=None,           # μ_s ≥ friction (μ_k); None: no stick-slip
     stribeck_velocity=1e-3,         # sliding speed over which μ falls from μ_s to μ_k (m/s)
     part_time_constant=0.002,       # contact time constant of slot and peg (s); 0.002: rigid
+    # How the part sits in the grip (unknown to the controller, whose tool stays nominal): its
+    # centre's offset from the nominal TCP along the base's x and z (m), and its tilt about the
+    # base's z (yaw, in the XY plane) and x (pitch, in the YZ plane) (rad). It starts in the slot,
+    # so offset and tilt must leave the part inside the clearance (checked).
+    seat_offset=(0.0, 0.0),
+    seat_tilt=(0.0, 0.0),
 )
 
 
@@ -80,7 +86,28 @@ def slot_geometry(**options) -> dict:
         position, rotation = _home_flange()
         g["center"] = position + rotation[:, 2] * g["peg_offset"]
     g["center"] = np.asarray(g["center"], dtype=np.float64)
+    # The part's ends reach |offset| + half-length·|tilt| (small angles) off the slot's axis.
+    for axis, offset, tilt in zip("xz", g["seat_offset"], g["seat_tilt"]):
+        reach = abs(offset) + g["peg_half"][1] * abs(math.sin(tilt))
+        if not reach < g["gap"] / 2:
+            raise ValueError(f"a part offset {offset * 1e3:g} mm and tilted {tilt * 1e3:g} mrad along {axis} reaches "
+                             f"{reach * 1e3:.3f} mm off the slot's axis: more than the {g['gap'] * 5e2:g} mm a side "
+                             "the clearance leaves")
     return g
+
+
+def _seat(g):
+    """The part's pose in the carrier's frame (the flange's at the start): (position, quaternion wxyz)."""
+    _, rotation = _home_flange()
+    dx, dz = (float(v) for v in g["seat_offset"])
+    yaw, pitch = (float(v) for v in g["seat_tilt"])
+    cz, sz, cx, sx = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    tilt = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx],
+                                                                                 [0.0, sx, cx]])
+    position = np.array([0.0, 0.0, g["peg_offset"]]) + rotation.T @ np.array([dx, 0.0, dz])
+    quaternion = np.zeros(4)
+    mujoco.mju_mat2Quat(quaternion, (rotation.T @ tilt @ rotation).ravel())
+    return position, quaternion
 
 
 def peg_tool(**options) -> np.ndarray:
@@ -119,7 +146,8 @@ def _scene_slot(spec: mujoco.MjSpec, **options) -> None:
         geom.friction = [g["friction"], 0.005, 0.0001]
         geom.solref = solref
     carrier = _grip(spec, g)
-    peg = carrier.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, float(g["peg_offset"])],
+    position, quaternion = _seat(g)
+    peg = carrier.add_geom(name="peg", type=mujoco.mjtGeom.mjGEOM_BOX, pos=position.tolist(), quat=quaternion.tolist(),
                            size=[float(v) for v in g["peg_half"]], rgba=[0.8, 0.5, 0.2, 1.0], mass=0.0)
     apply_contact_settings(peg)
     peg.friction = [g["friction"], 0.005, 0.0001]

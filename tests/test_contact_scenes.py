@@ -148,3 +148,26 @@ def test_friction_decides_the_force_needed_to_slide(make_sim):
     report("10 N along the slot while pressed with 30 N", {f"mu {k}": f"{v * 1e3:.3f} mm" for k, v in moved.items()})
     assert abs(moved[0.0] / (10.0 / SOFT) - 1.0) < 0.05
     assert abs(moved[0.6]) < 0.05 * moved[0.0]
+
+
+@pytest.mark.parametrize("offset, tilt", [((0.05e-3, 0.0), (0.0, 0.0)), ((0.0, 0.0), (1e-3, 0.0)),
+                                          ((0.0, -0.03e-3), (0.0, 0.5e-3)), ((-0.02e-3, 0.01e-3), (-0.6e-3, 0.4e-3))])
+def test_the_parts_seat_in_the_grip_moves_and_tilts_it_within_the_clearance(make_sim, offset, tilt):
+    # An offset δ along x brings the part δ nearer one side wall; a yaw θ brings both of its ends
+    # (50 mm from the centre) 50 mm·sin θ nearer a side wall each, one end per wall. Pitch does the
+    # same towards floor and lips. The controller's TCP stays the nominal one.
+    sim, iiwa, g = _slot(make_sim, seat_offset=offset, seat_tilt=tilt)
+    half_gap, reach = g["gap"] / 2, g["peg_half"][1]
+    distances = _wall_distances(sim.world)
+    (dx, dz), (yaw, pitch) = offset, tilt
+    assert distances["slot_right"] == pytest.approx(half_gap - dx - reach * abs(np.sin(yaw)), abs=1e-7)
+    assert distances["slot_left"] == pytest.approx(half_gap + dx - reach * abs(np.sin(yaw)), abs=1e-7)
+    assert distances["slot_floor"] == pytest.approx(half_gap + dz - reach * abs(np.sin(pitch)), abs=1e-7)
+    assert np.allclose(np.array(iiwa.state().tcp_position), g["center"], atol=1e-6)
+
+
+def test_a_seat_that_leaves_the_clearance_is_refused():
+    with pytest.raises(ValueError, match="clearance"):
+        slot_geometry(seat_offset=(0.1e-3, 0.0), seat_tilt=(0.6e-3, 0.0))    # 0.1 + 0.03 mm > 0.125 mm
+    with pytest.raises(ValueError, match="clearance"):
+        slot_geometry(seat_offset=(0.0, 0.0), seat_tilt=(0.0, 2.6e-3))       # 0.13 mm at the ends
