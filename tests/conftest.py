@@ -41,3 +41,14 @@ def wire(make_peer):
     yield make
     for client in clients:
         client.shutdown()
+
+
+@pytest.fixture(scope="session")
+def bare_dask_cluster(tmp_path_factory):
+    """``dask scheduler`` and ``dask worker --nworkers 2`` as separate processes, started from the
+    repository root with nothing of the checkout on their path (tests/dask_processes.py)."""
+    pytest.importorskip("distributed")
+    from dask_processes import dask_cluster
+
+    with dask_cluster(tmp_path_factory.mktemp("dask"), workers=2) as cluster:
+        yield cluster

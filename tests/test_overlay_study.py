@@ -1,5 +1,7 @@
 """The overlay-study runner end to end: the --quick sweep through the real CLI on local processes
-and on a Dask cluster, the outputs it writes, their agreement to the last digit, and resume.
+and on a Dask cluster started as the docs say (``dask scheduler``, ``dask worker``, from the
+repository root, nothing of the checkout on their path), the outputs it writes, their agreement to
+the last digit (with and without run-to-run variability), resume, and Ctrl-C.
 
 The physics of the runs is not under test here (tests/test_contact_scenes.py and the study's
 write-up cover it); what is: a run's numbers depend only on its parameters and seed, whichever
@@ -10,8 +12,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from examples.overlay_study.parameters import full_sweep, quick_sweep, rng_for  # noqa: E402
 from examples.overlay_study.sweep import load_records  # noqa: E402
+from dask_processes import bare_environment  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -28,10 +33,14 @@ FIGURES = ("mean_force_above_threshold.png", "count_above_threshold.png", "execu
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def _command(*args: str):
+    # As the docs say: ``python -m examples.overlay_study`` from the repository root.
+    return [sys.executable, "-m", "examples.overlay_study", "--quick", *args]
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
-    result = subprocess.run([sys.executable, "-m", "examples.overlay_study", "--quick", "--no-progress", *args],
-                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=200)
+    result = subprocess.run(_command("--no-progress", *args), cwd=ROOT, env=bare_environment(),
+                            capture_output=True, text=True, timeout=200)
     assert result.returncode == 0, result.stdout + result.stderr
     return result
 
@@ -66,7 +75,7 @@ def test_quick_writes_records_figures_and_summary(local_run):
         m = r["metrics"]
         assert m["samples"] == m["steps"] > 0 and 0 <= m["above"] <= m["samples"]
         assert m["done"] + m["jammed"] + bool(m["failed"]) == 1
-        assert 0 < m["time_s"] <= 10.0 + 1e-9
+        assert m["done"] and 2.0 < m["time_s"] < 20.0    # --quick runs finish: no censored times
     for name in FIGURES:
         assert (out / name).read_bytes()[:8] == PNG
     summary = (out / "summary.md").read_text()
@@ -96,17 +105,40 @@ def test_an_interrupted_sweep_resumes_with_the_missing_runs_only(local_run, tmp_
     _assert_same_numbers(load_records(target / "runs.jsonl"), load_records(out / "runs.jsonl"))
 
 
-def test_a_dask_cluster_gives_the_same_numbers_to_the_last_digit(local_run, tmp_path):
-    distributed = pytest.importorskip("distributed")
+def test_a_dask_cluster_started_as_documented_gives_the_same_numbers_to_the_last_digit(local_run, tmp_path,
+                                                                                      bare_dask_cluster):
     out, _ = local_run
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  env={"PYTHONPATH": str(ROOT)}) as cluster:
-        _cli("--scheduler", cluster.scheduler_address, "--out", str(tmp_path))
+    _cli("--scheduler", bare_dask_cluster.address, "--out", str(tmp_path))
     dask_out = tmp_path / "rigid" / "quick"
     for name in FIGURES + ("summary.md",):
         assert (dask_out / name).exists()
     _assert_same_numbers(load_records(dask_out / "runs.jsonl"), load_records(out / "runs.jsonl"))
     assert (dask_out / "summary.md").read_text() == (out / "summary.md").read_text()
+
+
+def test_ctrl_c_ends_the_sweep_with_one_line_and_keeps_whole_records(tmp_path):
+    out = tmp_path / "rigid" / "quick" / "runs.jsonl"
+    process = subprocess.Popen(_command("--seeds", "3", "--workers", "2", "--out", str(tmp_path)), cwd=ROOT,
+                               env=bare_environment(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    try:
+        while not (out.exists() and out.read_text().count("\n") >= 1):   # a sweep well under way
+            assert process.poll() is None, process.communicate()
+            time.sleep(0.05)
+        os.killpg(process.pid, signal.SIGINT)     # what Ctrl-C in a terminal does: the whole group
+        stdout, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130, stdout + stderr
+    assert "Traceback" not in stdout + stderr
+    # Besides the progress bar's lines, one line says what happened.
+    message = [line for line in stderr.replace("\r", "\n").splitlines() if line.strip()
+               and not line.startswith("overlay study")]
+    assert len(message) == 1 and message[0].startswith("interrupted: ") and "run the same command again" in message[0]
+    saved = load_records(out)
+    assert f"{len(saved)} runs saved" in message[0] and 1 <= len(saved) < 15
+    assert out.read_text().endswith("\n")         # no torn line
 
 
 def _assert_same_numbers(these, those):

@@ -12,19 +12,20 @@ finish), setup.json (what the runs were made with), the three PNG figures and su
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import logging
 import os
 import sys
 from pathlib import Path
 from typing import List, Optional
 
+from cabinet_emulator.executor import NoWorkers
+
 from .contact import CONTACT_MODELS, UnsupportedContactModel
 from .parameters import SEEDS, full_sweep, quick_sweep
 from .report import write_report
 from .run import Setup
 from .sweep import RUNS_FILE, SetupMismatch, SweepBusy, load_records, sweep
-
-QUICK_MAX_TIME = 10.0   # s: the quick subset's bound, so that it stays a one-minute check
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -35,16 +36,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: the CPU count)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run on this Dask scheduler instead of local processes")
+    p.add_argument("--worker-timeout", type=float, default=60.0, metavar="SECONDS",
+                   help="how long a Dask cluster may have no worker (at the start or later) before the sweep "
+                        "stops with an error (default 60)")
     p.add_argument("--out", type=Path, default=Path("results/overlay_study"), help="output root directory")
-    p.add_argument("--quick", action="store_true",
-                   help=f"a handful of parameterisations and the baseline, 1 seed, {QUICK_MAX_TIME:g} s bound")
+    p.add_argument("--quick", action="store_true", help="a handful of parameterisations and the baseline, 1 seed")
     p.add_argument("--contact", default="rigid", choices=list(CONTACT_MODELS), metavar="MODEL",
                    help=f"contact model ({models})")
     p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
                    help="time constant of a first-order filter on the robot's force estimate (default 0: raw)")
     p.add_argument("--seeds", type=int, help=f"seeds per parameterisation (default {SEEDS}; quick: 1)")
     p.add_argument("--max-time", type=float, help="simulated seconds before a run counts as jammed "
-                                                  f"(default {Setup.max_time:g}; quick: {QUICK_MAX_TIME:g})")
+                                                  f"(default {Setup.max_time:g})")
     p.add_argument("--report-only", action="store_true", help="only write the figures and summary from the results")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -54,9 +57,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else SEEDS)
-    max_time = args.max_time if args.max_time is not None else (QUICK_MAX_TIME if args.quick else Setup.max_time)
-    if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0:
-        print("--seeds must be ≥ 1, --max-time > 0 and --sensor-filter ≥ 0", file=sys.stderr)
+    max_time = args.max_time if args.max_time is not None else Setup.max_time
+    if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0 or not args.worker_timeout > 0:
+        print("--seeds must be ≥ 1, --max-time > 0, --sensor-filter ≥ 0 and --worker-timeout > 0", file=sys.stderr)
         return 2
     setup = Setup(contact=args.contact, sensor_filter=args.sensor_filter, max_time=max_time)
     variant = args.contact + (f"+filter{args.sensor_filter * 1e3:g}ms" if args.sensor_filter else "")
@@ -66,10 +69,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         if not args.report_only:
             specs = quick_sweep(seeds) if args.quick else full_sweep(seeds)
             result = sweep(specs, setup, out_dir, workers=args.workers, scheduler=args.scheduler,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, worker_timeout=args.worker_timeout)
             print(f"{result['ran']} runs done, {result['skipped']} already in {out_dir / RUNS_FILE}"
+                  + (f", {result['failed']} of them failed" if result["failed"] else "")
                   + (f", {len(result['errors'])} raised (rerun to retry)" if result["errors"] else ""))
-    except (UnsupportedContactModel, SetupMismatch, SweepBusy) as error:
+    except KeyboardInterrupt:
+        saved = len(load_records(out_dir / RUNS_FILE))
+        print(f"\ninterrupted: {saved} runs saved in {out_dir / RUNS_FILE}; run the same command again to resume",
+              file=sys.stderr)
+        return 130
+    except (UnsupportedContactModel, SetupMismatch, SweepBusy, NoWorkers, ConnectionError, cf.BrokenExecutor,
+            ModuleNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     records = [r for r in load_records(out_dir / RUNS_FILE) if r["setup"] == setup_id]

@@ -1,23 +1,23 @@
-"""Run many RunSpecs on a concurrent.futures executor, streaming records to a JSON-lines file.
+"""Run many RunSpecs on an executor, streaming records to a JSON-lines file.
 
-* Executor: local processes (ProcessPoolExecutor, ``workers``) by default; a dask.distributed
-  cluster when given a scheduler address (``Client(address).get_executor()``). Both hand back
-  concurrent.futures futures, so the rest does not care which one runs.
+* Executor: cabinet_emulator.executor (local processes by default; a Dask cluster when given a
+  scheduler address, with this package's source sent to the workers, which need only the
+  installed distribution). Failed runs count as failures on the progress bar; a cluster with no
+  worker left ends the sweep with NoWorkers after ``worker_timeout`` seconds.
 * Every finished run is appended to ``runs.jsonl`` at once (one line, flushed), so an interrupted
   sweep loses only the runs in flight; the next sweep skips every key already in the file.
 * The file belongs to one Setup (its fingerprint hash is in every record): records of another
   setup are refused rather than mixed.
-* A run's numbers depend on its RunSpec and Setup only (seeds are derived from the seed index,
-  each run owns its emulator and manual clock), so any executor gives the same records.
+* A run's numbers depend on its RunSpec and Setup only (seeds and variability draws are derived
+  from the seed and run index, each run owns its emulator and manual clock), so any executor gives
+  the same records.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
 import json
 import logging
-import multiprocessing
 import os
 import traceback
 from pathlib import Path
@@ -28,14 +28,18 @@ try:                       # POSIX; elsewhere sweeps are not locked against each
 except ImportError:        # pragma: no cover
     fcntl = None
 
+from cabinet_emulator.executor import make_executor
+
 from .parameters import RunSpec
 from .run import Setup, run_one
 
-__all__ = ["load_records", "sweep", "SetupMismatch", "make_executor"]
+__all__ = ["load_records", "sweep", "SetupMismatch", "SweepBusy", "PACKAGE"]
 
 log = logging.getLogger("overlay_study")
 
 RUNS_FILE = "runs.jsonl"
+#: What a cluster's workers must import to run a RunSpec: this package, sent to them from here.
+PACKAGE = __name__.rsplit(".", 1)[0]
 
 
 class SweepBusy(RuntimeError):
@@ -67,35 +71,9 @@ def load_records(path: Path) -> List[dict]:
     return records
 
 
-@contextlib.contextmanager
-def make_executor(workers: int = 2, scheduler: Optional[str] = None):
-    """A concurrent.futures executor: local processes, or a Dask cluster's executor."""
-    if scheduler:
-        from distributed import Client      # optional dependency: the "dask" extra
-
-        with Client(scheduler) as client:
-            # The workers import this package by name: run them from the repository root (or
-            # with the repository on PYTHONPATH) and with the "study" dependencies installed.
-            executor = client.get_executor(pure=False)
-            try:
-                yield executor
-            finally:
-                executor.shutdown(wait=False)
-        return
-    # spawn: no fork of a process that may already run threads (progress bar, Dask client);
-    # every worker imports the emulator once and then runs many emulators one after the other.
-    context = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=max(1, int(workers)), mp_context=context) as executor:
-        try:
-            yield executor
-        except BaseException:
-            executor.shutdown(wait=False, cancel_futures=True)
-            raise
-
-
 def sweep(specs: Iterable[RunSpec], setup: Setup, out_dir: Path, workers: int = 2,
           scheduler: Optional[str] = None, progress: bool = True,
-          on_record: Optional[Callable[[dict], None]] = None) -> dict:
+          on_record: Optional[Callable[[dict], None]] = None, worker_timeout: float = 60.0) -> dict:
     """Run every spec not yet in ``out_dir/runs.jsonl``; returns a summary of what happened.
 
     Local workers are spawned, not forked: a script that calls this must guard its entry point
@@ -104,7 +82,7 @@ def sweep(specs: Iterable[RunSpec], setup: Setup, out_dir: Path, workers: int = 
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / RUNS_FILE
     with _exclusive(out_dir):
-        return _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record)
+        return _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record, worker_timeout)
 
 
 @contextlib.contextmanager
@@ -121,7 +99,7 @@ def _exclusive(out_dir: Path):
         yield
 
 
-def _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record) -> dict:
+def _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record, worker_timeout) -> dict:
     records = load_records(path)
     foreign = {r["setup"] for r in records} - {setup.id}
     if foreign:
@@ -129,36 +107,25 @@ def _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record)
                             f"{setup.id}); use another --out or remove the file")
     done = {r["key"] for r in records}
     todo = sorted({s.key: s for s in specs if s.key not in done}.values(), key=_order)
-    summary = {"total": len(done) + len(todo), "skipped": len(done), "ran": 0, "errors": []}
+    summary = {"total": len(done) + len(todo), "skipped": len(done), "ran": 0, "failed": 0, "errors": []}
     _write_setup(out_dir, setup)
     if not todo:
         return summary
-    bar = _progress_bar(len(todo), len(done), progress)
-    with make_executor(workers, scheduler) as executor, open(path, "a", encoding="utf-8") as out:
-        futures = {executor.submit(run_one, spec, setup): spec for spec in todo}
-        try:
-            for future in cf.as_completed(futures):
-                spec = futures[future]
-                try:
-                    record = future.result()
-                except cf.BrokenExecutor:
-                    raise               # the pool itself is gone: no run can finish
-                except Exception as error:  # a bug in one run must not lose the others
-                    log.error("run %s raised: %s", spec.key, "".join(traceback.format_exception_only(error)).strip())
-                    summary["errors"].append({"key": spec.key, "error": repr(error)})
-                else:
-                    out.write(json.dumps(record, sort_keys=True) + "\n")
-                    out.flush()
-                    summary["ran"] += 1
-                    if on_record is not None:
-                        on_record(record)
-                bar.update(1)
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
-        finally:
-            bar.close()
+    with make_executor(workers, scheduler, packages=[PACKAGE], worker_timeout=worker_timeout) as executor, \
+            open(path, "a", encoding="utf-8") as out:
+        for spec, record, error in executor.map_unordered(run_one, todo, setup, done_before=len(done),
+                                                          progress="overlay study" if progress else None,
+                                                          failed=lambda r: bool(r["metrics"]["failed"])):
+            if error is not None:
+                log.error("run %s raised: %s", spec.key, "".join(traceback.format_exception_only(error)).strip())
+                summary["errors"].append({"key": spec.key, "error": repr(error)})
+                continue
+            out.write(json.dumps(record, sort_keys=True) + "\n")
+            out.flush()
+            summary["ran"] += 1
+            summary["failed"] += bool(record["metrics"]["failed"])
+            if on_record is not None:
+                on_record(record)
     return summary
 
 
@@ -174,20 +141,3 @@ def _write_setup(out_dir: Path, setup: Setup) -> None:
         tmp = out_dir / f".setup.json.{os.getpid()}"
         tmp.write_text(text)
         tmp.replace(target)
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress_bar(todo: int, skipped: int, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=todo, unit="run", smoothing=0.05, dynamic_ncols=True,
-                desc=f"overlay study ({skipped} already done)" if skipped else "overlay study")
