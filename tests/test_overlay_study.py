@@ -116,6 +116,15 @@ def test_a_dask_cluster_started_as_documented_gives_the_same_numbers_to_the_last
     assert (dask_out / "summary.md").read_text() == (out / "summary.md").read_text()
 
 
+def test_variability_draws_are_the_same_on_local_processes_and_on_dask(tmp_path, bare_dask_cluster):
+    _cli("--variability", "robot", "--workers", "2", "--out", str(tmp_path / "local"))
+    _cli("--variability", "robot", "--scheduler", bare_dask_cluster.address, "--out", str(tmp_path / "dask"))
+    local, dask = (load_records(tmp_path / where / "rigid+robot" / "quick" / "runs.jsonl") for where in ("local", "dask"))
+    _assert_same_numbers(local, dask)
+    assert all(a["draw"] == b["draw"] for a, b in zip(sorted(local, key=lambda r: r["key"]),
+                                                       sorted(dask, key=lambda r: r["key"])))
+
+
 def test_ctrl_c_ends_the_sweep_with_one_line_and_keeps_whole_records(tmp_path):
     out = tmp_path / "rigid" / "quick" / "runs.jsonl"
     process = subprocess.Popen(_command("--seeds", "3", "--workers", "2", "--out", str(tmp_path)), cwd=ROOT,

@@ -25,7 +25,12 @@ from .contact import CONTACT_MODELS, UnsupportedContactModel
 from .parameters import SEEDS, full_sweep, quick_sweep
 from .report import write_report
 from .run import Setup
+from .variability import PRESETS
 from .sweep import RUNS_FILE, SetupMismatch, SweepBusy, load_records, sweep
+
+#: How the thesis' "stiffness 3500, damping 250" is read: 250 as a viscous damping coefficient
+#: [N·s/m] (the default), or as the rotational stiffness [Nm/rad] with the default damping ratio.
+READINGS = {"viscous": {}, "rotational": {"rotational_stiffness": 250.0, "damping_coefficient": None}}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,6 +50,12 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"contact model ({models})")
     p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
                    help="time constant of a first-order filter on the robot's force estimate (default 0: raw)")
+    p.add_argument("--variability", default="none", choices=list(PRESETS), metavar="PRESET",
+                   help="run-to-run variability drawn per run, unpaired as on a robot ("
+                        + "; ".join(f"{v.name}: {v.description}" for v in PRESETS.values()) + ")")
+    p.add_argument("--reading", default="viscous", choices=list(READINGS),
+                   help="the thesis' 'damping 250': a viscous coefficient of 250 N·s/m (default), or "
+                        "'rotational': rotational stiffness 250 Nm/rad with the default damping ratio 0.7")
     p.add_argument("--seeds", type=int, help=f"seeds per parameterisation (default {SEEDS}; quick: 1)")
     p.add_argument("--max-time", type=float, help="simulated seconds before a run counts as jammed "
                                                   f"(default {Setup.max_time:g})")
@@ -61,8 +72,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0 or not args.worker_timeout > 0:
         print("--seeds must be ≥ 1, --max-time > 0, --sensor-filter ≥ 0 and --worker-timeout > 0", file=sys.stderr)
         return 2
-    setup = Setup(contact=args.contact, sensor_filter=args.sensor_filter, max_time=max_time)
-    variant = args.contact + (f"+filter{args.sensor_filter * 1e3:g}ms" if args.sensor_filter else "")
+    setup = Setup(contact=args.contact, sensor_filter=args.sensor_filter, max_time=max_time,
+                  variability=args.variability, **READINGS[args.reading])
+    variant = "+".join([args.contact] + ([f"filter{args.sensor_filter * 1e3:g}ms"] if args.sensor_filter else [])
+                       + ([args.variability] if args.variability != "none" else [])
+                       + (["rot250"] if args.reading == "rotational" else []))
     out_dir = args.out / variant / ("quick" if args.quick else "full")
     try:
         setup_id = setup.id            # resolves the contact model: refuses one the emulator lacks

@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Dict, Mapping, Tuple
 
-__all__ = ["ContactModel", "CONTACT_MODELS", "UnsupportedContactModel", "resolve", "supported_options"]
+__all__ = ["ContactModel", "CONTACT_MODELS", "UnsupportedContactModel", "resolve", "supported_options", "jsonable"]
 
 
 class UnsupportedContactModel(RuntimeError):
@@ -94,10 +94,10 @@ def resolve(name: str, sensor_filter: float = 0.0) -> Tuple[dict, dict, dict]:
         raise UnsupportedContactModel(
             f"contact model {name!r} needs {', '.join(missing)}, which this emulator does not implement")
     effective = {**scene_defaults, **model.scene_options}
-    return dict(model.scene_options), emulator, _jsonable(effective)
+    return dict(model.scene_options), emulator, jsonable(effective)
 
 
-def _jsonable(options: Mapping[str, object]) -> dict:
+def jsonable(options: Mapping[str, object]) -> dict:
     def plain(value):
         if hasattr(value, "tolist"):
             value = value.tolist()

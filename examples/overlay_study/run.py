@@ -47,8 +47,9 @@ from typing import Optional
 
 import numpy as np
 
-from .contact import resolve
+from .contact import jsonable, resolve
 from .parameters import RunSpec, rng_for
+from .variability import PRESETS, draw, run_index
 
 __all__ = ["Setup", "run_one", "damping_ratios"]
 
@@ -72,17 +73,31 @@ class Setup:
     force_threshold: float = 30.0          # N
     stiffness: float = 3500.0              # N/m, X, Y, Z
     rotational_stiffness: float = 200.0    # Nm/rad, A, B, C
-    damping_coefficient: float = 250.0     # N·s/m, the thesis' "damping 250", converted to Lehr ratios
+    damping_coefficient: Optional[float] = 250.0  # N·s/m, the thesis' "damping 250", converted to Lehr
+                                                  # ratios; None: translational_damping instead
+    translational_damping: float = 0.7     # Lehr ratio, only without a damping coefficient
     rotational_damping: float = 0.7        # Lehr ratio
     cartesian_velocity: float = 1.0        # m/s (default)
     cartesian_acceleration: float = 10.0   # m/s²
     cartesian_jerk: float = 1000.0         # m/s³
     spiral_total_time: float = 10.0        # s
+    variability: str = "none"              # a name of variability.PRESETS: run-to-run draws (unpaired runs)
+
+    def __post_init__(self):
+        if self.variability not in PRESETS:
+            raise ValueError(f"unknown variability preset {self.variability!r}; known: {', '.join(PRESETS)}")
 
     def fingerprint(self) -> dict:
         scene, emulator, effective = resolve(self.contact, self.sensor_filter)
         return {"setup": dataclasses.asdict(self), "scene": effective, "emulator": emulator,
-                "damping_ratios": list(damping_ratios(self.contact, self.stiffness, self.damping_coefficient))}
+                "damping_ratios": list(self.translational_damping_ratios),
+                "variability": PRESETS[self.variability].as_dict()}
+
+    @property
+    def translational_damping_ratios(self) -> tuple:
+        if self.damping_coefficient is None:
+            return (self.translational_damping,) * 3
+        return damping_ratios(self.contact, self.stiffness, self.damping_coefficient)
 
     @functools.cached_property
     def id(self) -> str:
@@ -129,8 +144,7 @@ def _configure(iiwa, spec: RunSpec, setup: Setup) -> None:
     elif not spec.is_baseline:
         raise ValueError(f"unknown overlay pattern {spec.pattern!r}")
     iiwa.set_cartesian_stiffness((s.stiffness,) * 3, (s.rotational_stiffness,) * 3)
-    iiwa.set_cartesian_damping(damping_ratios(s.contact, s.stiffness, s.damping_coefficient),
-                               (s.rotational_damping,) * 3)
+    iiwa.set_cartesian_damping(s.translational_damping_ratios, (s.rotational_damping,) * 3)
     iiwa.set_control_mode(ControlMode.CARTESIAN_IMPEDANCE if spec.is_baseline
                           else ControlMode.CARTESIAN_SINE_IMPEDANCE)
 
@@ -149,13 +163,16 @@ def run_one(spec: RunSpec, setup: Setup = Setup()) -> dict:
     from libiiwa import CommandRejected, Error
 
     wall_start = time.perf_counter()
-    scene, emulator_options, _ = resolve(setup.contact, setup.sensor_filter)
+    scene, emulator_options, effective = resolve(setup.contact, setup.sensor_filter)
+    preset = PRESETS[setup.variability]
+    varied = draw(preset, run_index(spec) if not preset.is_none else 0, effective)
     rng = rng_for(spec.seed)
     forces, y_travel = [], []
     failed: Optional[str] = None
     ticks = 0
-    with Emulator(scene="slot", clock="manual", tools=[("peg", peg_tool(**scene))], scene_options=scene,
-                  **emulator_options) as emulator:
+    # The tool is the nominal peg: how the part really sits (varied.scene) is unknown to the controller.
+    with Emulator(scene="slot", clock="manual", tools=[("peg", peg_tool(**scene))],
+                  scene_options={**scene, **varied.scene}, **emulator_options) as emulator:
         iiwa = emulator.client(timeout=EXCHANGE_TIMEOUT)
         _configure(iiwa, spec, setup)
         state = iiwa.state()
@@ -170,7 +187,7 @@ def run_one(spec: RunSpec, setup: Setup = Setup()) -> dict:
                 break
             ticks += emulator.advance(step_ticks * TIMESTEP)
             state = iiwa.state()
-            forces.append(float(np.linalg.norm(state.flange_force)))
+            forces.append(varied.sample_force(state.flange_force))
             y_travel.append(float(state.tcp_position[1] - start[1]))
             if state.last_error != Error.NO_ERROR:
                 failed = f"motion failed: {state.last_error.name if hasattr(state.last_error, 'name') else state.last_error}"
@@ -178,8 +195,11 @@ def run_one(spec: RunSpec, setup: Setup = Setup()) -> dict:
             if y_travel[-1] >= setup.distance:
                 break
     metrics = _metrics(forces, y_travel, ticks * TIMESTEP, setup, failed)
-    return {"key": spec.key, "setup": setup.id, "spec": spec.as_dict(), "metrics": metrics,
-            "wall_s": round(time.perf_counter() - wall_start, 3)}
+    record = {"key": spec.key, "setup": setup.id, "spec": spec.as_dict(), "metrics": metrics,
+              "wall_s": round(time.perf_counter() - wall_start, 3)}
+    if not preset.is_none:
+        record["draw"] = {**jsonable(varied.scene), "force_bias": varied.force_bias.tolist()}
+    return record
 
 
 def _metrics(forces, y_travel, sim_time: float, setup: Setup, failed: Optional[str]) -> dict:
