@@ -20,7 +20,7 @@ from typing import Dict, Iterable, List, Optional, Tuple
 from .contact import CONTACT_MODELS
 from .parameters import AMPLITUDES, FREQUENCIES, PATTERNS
 
-__all__ = ["aggregate", "write_report", "THESIS", "FIGURES"]
+__all__ = ["aggregate", "best", "summary_markdown", "write_report", "THESIS", "FIGURES", "Cell"]
 
 #: What the thesis reports as the best reduction (overlay-study.md): (pattern, place) → metric → %.
 THESIS = {
@@ -96,6 +96,7 @@ def aggregate(records: Iterable[dict]) -> Dict[Key, Cell]:
 
 
 BASELINE_KEY: Key = ("none", "", 0.0, 0.0)
+CENSORED_LABEL = "with jammed runs (censored: time and count are lower bounds)"
 
 
 def _figure(cells, metric: str, label: str, title: str, path: Path) -> None:
@@ -119,9 +120,14 @@ def _figure(cells, metric: str, label: str, title: str, path: Path) -> None:
                 ax.errorbar([f + offset for f, _ in points], [c.value(metric) for _, c in points],
                             yerr=[c.spread(metric) for _, c in points], color=colour, marker="o", ms=3,
                             lw=1, capsize=2, label=f"{amplitude:g} N")
+                censored = [(f + offset, c.value(metric)) for f, c in points if c.jammed]
+                if censored:
+                    ax.scatter(*zip(*censored), marker="^", s=45, facecolors="none", edgecolors="black",
+                               linewidths=1, zorder=5, label=CENSORED_LABEL)
             if base is not None and not math.isnan(base.value(metric)):
                 value, spread = base.value(metric), base.spread(metric)
-                ax.axhline(value, color="crimson", lw=1.2, ls="--", label="no overlay")
+                ax.axhline(value, color="crimson", lw=1.2, ls="--" if not base.jammed else ":",
+                           label="no overlay" + (f" ({base.jammed} jammed)" if base.jammed else ""))
                 if spread and not math.isnan(spread):
                     ax.axhspan(value - spread, value + spread, color="crimson", alpha=0.08)
             ax.set_title(f"{pattern} {place}", fontsize=10)
@@ -131,11 +137,11 @@ def _figure(cells, metric: str, label: str, title: str, path: Path) -> None:
                 ax.set_xlabel("frequency [Hz]")
             if col == 0:
                 ax.set_ylabel(label)
-    handles, labels = axes[0][0].get_legend_handles_labels()
+    legend = {}
     for ax in (a for line in axes for a in line):
-        h, l = ax.get_legend_handles_labels()
-        if len(h) > len(handles):
-            handles, labels = h, l
+        for h, l in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(l, h)
+    handles, labels = list(legend.values()), list(legend)
     if handles:
         fig.legend(handles, labels, loc="upper right", ncol=len(handles), fontsize=8)
     fig.suptitle(title, x=0.02, ha="left", fontsize=11)
@@ -154,16 +160,16 @@ def _fmt(x: Optional[float], digits: int = 1, unit: str = "") -> str:
     return f"{x:+.{digits}f}{unit}" if unit == " %" else f"{x:.{digits}f}{unit}"
 
 
-def _best(cells, pattern: str, place: str, metric: str, base: Cell):
-    """(reduction %, frequency, amplitude) of the parameterisation with the lowest value."""
-    best = None
+def best(cells, pattern: str, place: str, metric: str, base: Cell):
+    """(reduction %, frequency, amplitude, its Cell) of the parameterisation with the lowest value."""
+    found = None
     for (p, q, f, a), cell in sorted(cells.items()):
         if (p, q) != (pattern, place):
             continue
         change = _percent(cell.value(metric), base.value(metric))
-        if not math.isnan(change) and (best is None or change < best[0]):
-            best = (change, f, a)
-    return best
+        if not math.isnan(change) and (found is None or change < found[0]):
+            found = (change, f, a, cell)
+    return found
 
 
 def summary_markdown(cells, contact: str, setup_id: str, threshold: float, max_time: float,
@@ -197,12 +203,17 @@ def summary_markdown(cells, contact: str, setup_id: str, threshold: float, max_t
             thesis = THESIS.get((pattern, place), {})
             row = [pattern, place]
             for metric in ("mean", "count", "time"):
-                best = _best(cells, pattern, place, metric, base)
-                row.append("–" if best is None else f"{_fmt(best[0], 1, ' %')} ({best[1]:g} Hz, {best[2]:g} N)")
+                found = best(cells, pattern, place, metric, base)
+                row.append("–" if found is None else f"{_fmt(found[0], 1, ' %')} ({found[1]:g} Hz, {found[2]:g} N)"
+                           + (f" †{found[3].jammed}" if found[3].jammed else ""))
                 row.append(_fmt(thesis.get(metric), 0, " %") if metric in thesis else "")
-                if metric == "count" and best is not None:
-                    ranking.append((best[0], f"{pattern} {place}"))
+                if metric == "count" and found is not None:
+                    ranking.append((found[0], f"{pattern} {place}"))
             lines.append("| " + " | ".join(row) + " |")
+    if jammed:
+        lines += ["", f"† n: n of that parameterisation's runs jammed and count with the {max_time:g} s bound, so its "
+                      "time and count are lower bounds (censored values)"
+                      + (f"; the baseline's are too ({base.jammed} jammed runs)." if base.jammed else ".")]
     lines += ["", "Ranking by best count reduction: " + ", ".join(name for _, name in sorted(ranking)) + ".",
               "", THESIS_NOTE, ""]
     return "\n".join(lines)
@@ -218,7 +229,7 @@ def write_report(records: List[dict], out_dir: Path, contact: str, setup_id: str
     for name, (metric, label) in FIGURES.items():
         _figure(cells, metric, label.format(t=threshold),
                 f"{titles[metric]} — contact model '{contact}'"
-                f"{f', force filter {sensor_filter * 1e3:g} ms' if sensor_filter else ''} (mean ± σ; dashed: no overlay)", out_dir / name)
+                f"{f', force filter {sensor_filter * 1e3:g} ms' if sensor_filter else ''} (mean ± σ; red: no overlay; △: with jammed runs)", out_dir / name)
     text = summary_markdown(cells, contact, setup_id, threshold, max_time, sensor_filter)
     (out_dir / "summary.md").write_text(text)
     return text
