@@ -19,8 +19,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.overlay_study.inference import (  # noqa: E402
-    benjamini_hochberg, betainc, interpolate_crossing, null_sweeps, permutation_null, power, runs_needed,
-    t_two_sided_p)
+    benjamini_hochberg, benjamini_hochberg_t, betainc, interpolate_crossing, null_sweeps, permutation_null, power,
+    runs_needed, t_critical, t_statistics, t_two_sided_p)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -66,6 +66,13 @@ def test_students_t_meets_its_closed_forms_and_tables():
     assert t_two_sided_p(1.959964, 1e7) == pytest.approx(0.05, abs=1e-6)
 
 
+def test_critical_values_invert_the_p_value():
+    alpha = np.array([0.05, 0.01, 1e-4, 1.85e-4])
+    for df in (1, 4, 8, 38, 1000):
+        assert np.allclose(t_two_sided_p(t_critical(alpha, df), df), alpha, rtol=1e-8)
+    assert t_critical(0.05, 5) == pytest.approx(2.570582, abs=1e-6)
+
+
 # ----------------------------------------------------------------------- Benjamini-Hochberg
 
 @pytest.mark.parametrize("p, expected", [
@@ -80,6 +87,13 @@ def test_benjamini_hochberg_on_worked_examples(p, expected):
     k = max([i + 1 for i, v in enumerate(ranked) if v <= 0.05 * (i + 1) / len(p)], default=0)
     assert [v <= ranked[k - 1] if k else False for v in p] == expected       # the definition, by hand
     assert benjamini_hochberg(np.array(p), 0.05).tolist() == expected
+
+
+@pytest.mark.parametrize("df", [4, 8, 60])
+def test_benjamini_hochberg_on_t_statistics_is_benjamini_hochberg_on_their_p_values(df):
+    rng = _rng(df)
+    t = rng.standard_t(df, size=(300, 270)) + np.where(np.arange(270) < 30, 4.0, 0.0)
+    assert np.array_equal(benjamini_hochberg_t(t, df), benjamini_hochberg(t_two_sided_p(t, df)))
 
 
 def test_benjamini_hochberg_controls_the_false_discovery_rate_on_null_data():
@@ -156,6 +170,38 @@ def test_a_permutation_null_of_iid_runs_is_the_simulated_null():
 
 
 # ------------------------------------------------------------------------------------ power
+
+def _brute_force_t(rng, effect, cv, runs, paired, tests, sweeps):
+    """The same tests from every run's log value (what t_statistics shortcuts)."""
+    sigma, shift = math.sqrt(math.log1p(cv * cv)), np.where(np.arange(tests) < 1, math.log1p(-effect), 0.0)
+    base = rng.standard_normal((sweeps, 1, runs))
+    own = rng.standard_normal((sweeps, tests, runs))
+    if paired:
+        d = (own - base) * sigma / math.sqrt(2) + shift[None, :, None]
+        return d.mean(-1) / (d.std(-1, ddof=1) / math.sqrt(runs))
+    own, base = own * sigma + shift[None, :, None], base * sigma
+    pooled = (own.var(-1, ddof=1) + base.var(-1, ddof=1)) / 2
+    return (own.mean(-1) - base.mean(-1)) / np.sqrt(pooled * 2 / runs)
+
+
+@pytest.mark.parametrize("paired", [False, True])
+@pytest.mark.parametrize("runs", [2, 4])
+def test_the_t_statistics_drawn_from_sufficient_statistics_are_those_of_the_runs(paired, runs):
+    sweeps = 40000
+    quick, df = t_statistics(_rng(20), 0.3, 0.3, runs, paired, tests=3, sweeps=sweeps)
+    slow = _brute_force_t(_rng(21), 0.3, 0.3, runs, paired, tests=3, sweeps=sweeps)
+    assert df == (runs - 1 if paired else 2 * runs - 2)
+    for column in (0, 1):                    # the affected test and an unaffected one
+        for level in (0.1, 0.5, 0.9):
+            # The shortcut's share below the runs' quantile (heavy tails: compare probabilities).
+            share = (quick[:, column] <= np.quantile(slow[:, column], level)).mean()
+            assert share == pytest.approx(level, abs=4 * math.sqrt(2 * level * (1 - level) / sweeps))
+    # The shared baseline correlates two tests of a sweep the same way.
+    def correlation(t):
+        clipped = np.clip(t[:, 1:], -5, 5)      # heavy tails at 1 degree of freedom
+        return np.corrcoef(clipped[:, 0], clipped[:, 1])[0, 1]
+    assert correlation(quick) == pytest.approx(correlation(slow), abs=0.03)
+
 
 @pytest.mark.parametrize("paired", [False, True])
 def test_power_against_a_planted_effect_matches_the_normal_approximation(paired):

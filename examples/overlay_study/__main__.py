@@ -101,7 +101,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"no results in {out_dir / RUNS_FILE}", file=sys.stderr)
         return 1
     text = write_report(records, out_dir, args.contact, setup_id, setup.force_threshold, setup.max_time,
-                        setup.sensor_filter)
+                        setup.sensor_filter, noise=not args.quick, variant=variant)
     print(text)
     print(f"figures and summary.md in {out_dir}")
     return 0

@@ -18,14 +18,15 @@ that nothing beyond numpy is needed.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["betainc", "t_two_sided_p", "benjamini_hochberg", "lognormal", "NullSweeps", "null_sweeps",
-           "permutation_null", "power", "runs_needed", "interpolate_crossing"]
+__all__ = ["betainc", "t_two_sided_p", "t_critical", "benjamini_hochberg", "benjamini_hochberg_t", "lognormal", "NullSweeps", "null_sweeps",
+           "permutation_null", "t_statistics", "power", "runs_needed", "interpolate_crossing"]
 
 _TINY = 1e-300
 
@@ -69,6 +70,44 @@ def t_two_sided_p(t, df: float) -> np.ndarray:
     """P(|T| ≥ |t|) for Student's t with ``df`` degrees of freedom."""
     t = np.asarray(t, dtype=np.float64)
     return betainc(df / 2.0, 0.5, df / (df + t * t))
+
+
+def t_critical(alpha, df: float) -> np.ndarray:
+    """|t| at which the two-sided p-value of Student's t equals ``alpha`` in (0, 1): Newton's method
+    on log p, whose slope is −2·density/p (a few steps from t = 1), to 1e-12 relative."""
+    alpha = np.asarray(alpha, dtype=np.float64)
+    log_alpha = np.log(alpha)
+    scale = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
+    t = np.ones_like(alpha)
+    for _ in range(200):
+        p = t_two_sided_p(t, df)
+        density = np.exp(scale - (df + 1) / 2 * np.log1p(t * t / df))
+        step = (np.log(p) - log_alpha) / (2.0 * density / p)
+        t = np.maximum(t + step, t / 4.0)          # never past zero: log p is steep near large t
+        if np.all(np.abs(step) < 1e-12 * t):
+            break
+    return t
+
+
+@functools.lru_cache(maxsize=256)
+def _bh_critical(m: int, q: float, df: float) -> np.ndarray:
+    return t_critical(q * np.arange(1, m + 1) / m, df)
+
+
+def benjamini_hochberg_t(t, df: float, q: float = 0.05) -> np.ndarray:
+    """benjamini_hochberg of the two-sided t-tests ``t`` (last axis), without a p-value each: the
+    k-th largest |t| is compared with the critical value of level q·k/m, computed once."""
+    t = np.abs(np.asarray(t, dtype=np.float64))
+    m = t.shape[-1]
+    critical = _bh_critical(m, float(q), float(df))
+    order = np.argsort(-t, axis=-1)
+    ranked = np.take_along_axis(t, order, axis=-1)
+    beyond = ranked >= critical
+    count = np.where(beyond.any(axis=-1), m - np.argmax(beyond[..., ::-1], axis=-1), 0)
+    mask_sorted = np.arange(m) < count[..., None]
+    mask = np.empty_like(mask_sorted)
+    np.put_along_axis(mask, order, mask_sorted, axis=-1)
+    return mask
 
 
 def benjamini_hochberg(p, q: float = 0.05) -> np.ndarray:
@@ -174,6 +213,44 @@ def permutation_null(values: np.ndarray, rng: np.random.Generator, sweeps: int, 
     return NullSweeps(best[None], (change < 0).mean(axis=-1)[None], change.max(axis=-1)[None])
 
 
+def t_statistics(rng: np.random.Generator, effect: float, cv: float, runs: int, paired: bool, tests: int = 270,
+                 affected: int = 1, sweeps: int = 400, baseline_runs: Optional[int] = None):
+    """(t[sweep, test], degrees of freedom) of the tests of a sweep (see ``power``), drawn from
+    their sufficient statistics: exact for normal log values, and as cheap for 1000 runs as for 5.
+
+    A cell's mean and its sum of squared deviations are independent, N(µ, σ²/n) and σ²·χ²(n − 1).
+    Paired, the log ratio of seed k is (e_jk − e_bk)·σ/√2 + shift: its mean is (ē_j − ē_b)·σ/√2 +
+    shift, and its sum of squares (σ²/2)·|u_j − u_b|² with u the centred residual vectors (n − 1
+    dimensions); u_b is shared by all tests of a sweep, and |u_j − u_b|² = (w − |u_b|)² + χ²(n − 2),
+    w ~ N(0, 1) the component of u_j along u_b."""
+    if runs < 2:
+        raise ValueError("a t-test needs at least 2 runs per parameterisation")
+    shift = np.zeros(tests)
+    shift[:affected] = math.log1p(-effect)
+    sigma = math.sqrt(math.log1p(cv * cv))
+
+    def chi2(df, size):
+        return rng.chisquare(df, size) if df > 0 else np.zeros(size)
+
+    if paired:
+        base_mean = rng.standard_normal((sweeps, 1)) / math.sqrt(runs)
+        base_length = np.sqrt(chi2(runs - 1, (sweeps, 1)))
+        own_mean = rng.standard_normal((sweeps, tests)) / math.sqrt(runs)
+        along = rng.standard_normal((sweeps, tests))
+        squares = (along - base_length) ** 2 + chi2(runs - 2, (sweeps, tests))
+        mean = (own_mean - base_mean) * (sigma / math.sqrt(2.0)) + shift[None, :]
+        spread = np.sqrt(squares * sigma ** 2 / 2.0 / (runs - 1))
+        return mean / (spread / math.sqrt(runs)), runs - 1
+    nb = baseline_runs or runs
+    base_mean = rng.standard_normal((sweeps, 1)) * (sigma / math.sqrt(nb))
+    base_squares = chi2(nb - 1, (sweeps, 1)) * sigma ** 2
+    own_mean = rng.standard_normal((sweeps, tests)) * (sigma / math.sqrt(runs)) + shift[None, :]
+    own_squares = chi2(runs - 1, (sweeps, tests)) * sigma ** 2
+    df = runs + nb - 2
+    pooled = (own_squares + base_squares) / df
+    return (own_mean - base_mean) / np.sqrt(pooled * (1.0 / runs + 1.0 / nb)), df
+
+
 def power(rng: np.random.Generator, effect: float, cv: float, runs: int, paired: bool, tests: int = 270,
           affected: int = 1, q: float = 0.05, sweeps: int = 400, baseline_runs: Optional[int] = None) -> dict:
     """Share of truly affected parameterisations a sweep finds, and the false-discovery proportion.
@@ -186,30 +263,8 @@ def power(rng: np.random.Generator, effect: float, cv: float, runs: int, paired:
     * paired: the ratio of a run to the baseline run of its seed scatters with CV ``cv`` (one run
       each, so the baseline run of a seed is shared by all parameterisations); t-test of the
       ``runs`` log ratios."""
-    if runs < 2:
-        raise ValueError("a t-test needs at least 2 runs per parameterisation")
-    shift = np.zeros(tests)
-    shift[:affected] = math.log1p(-effect)
-    sigma = math.sqrt(math.log1p(cv * cv))
-    if paired:
-        # log ratio of seed k: (e_jk − e_bk)·σ/√2 + shift, so that its spread is σ
-        base = rng.standard_normal((sweeps, 1, runs))
-        own = rng.standard_normal((sweeps, tests, runs))
-        d = (own - base) * (sigma / math.sqrt(2.0)) + shift[None, :, None]
-        mean, spread = d.mean(axis=-1), d.std(axis=-1, ddof=1)
-        t, df = mean / (spread / math.sqrt(runs)), runs - 1
-    else:
-        # Normal log values: a cell's mean and its sum of squared deviations are independent,
-        # N(µ, σ²/n) and σ²·χ²(n − 1), so they are drawn directly (exact, at any run count).
-        nb = baseline_runs or runs
-        base_mean = rng.standard_normal((sweeps, 1)) * (sigma / math.sqrt(nb))
-        base_squares = rng.chisquare(nb - 1, (sweeps, 1)) * sigma ** 2
-        own_mean = rng.standard_normal((sweeps, tests)) * (sigma / math.sqrt(runs)) + shift[None, :]
-        own_squares = rng.chisquare(runs - 1, (sweeps, tests)) * sigma ** 2
-        df = runs + nb - 2
-        pooled = (own_squares + base_squares) / df
-        t = (own_mean - base_mean) / np.sqrt(pooled * (1.0 / runs + 1.0 / nb))
-    found = benjamini_hochberg(t_two_sided_p(t, df), q)
+    t, df = t_statistics(rng, effect, cv, runs, paired, tests, affected, sweeps, baseline_runs)
+    found = benjamini_hochberg_t(t, df, q)
     discoveries = found.sum(axis=-1)
     false = found[:, affected:].sum(axis=-1)
     return {"power": float(found[:, :affected].mean()) if affected else 0.0,

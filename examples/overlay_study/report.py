@@ -220,8 +220,10 @@ def summary_markdown(cells, contact: str, setup_id: str, threshold: float, max_t
 
 
 def write_report(records: List[dict], out_dir: Path, contact: str, setup_id: str, threshold: float = 30.0,
-                 max_time: float = 20.0, sensor_filter: float = 0.0) -> str:
-    """Write the three figures and summary.md into ``out_dir``; returns the Markdown."""
+                 max_time: float = 20.0, sensor_filter: float = 0.0, noise: bool = True,
+                 variant: str = "") -> str:
+    """Write the three figures and summary.md into ``out_dir`` (with ``noise``, the section on
+    noise and selection too: noise_report); returns the Markdown."""
     out_dir = Path(out_dir)
     cells = aggregate(records)
     titles = {"mean": "Mean force magnitude above threshold", "count": "Samples above threshold",
@@ -231,5 +233,9 @@ def write_report(records: List[dict], out_dir: Path, contact: str, setup_id: str
                 f"{titles[metric]} — contact model '{contact}'"
                 f"{f', force filter {sensor_filter * 1e3:g} ms' if sensor_filter else ''} (mean ± σ; red: no overlay; △: with jammed runs)", out_dir / name)
     text = summary_markdown(cells, contact, setup_id, threshold, max_time, sensor_filter)
+    if noise:
+        from .noise_report import write_section
+
+        text += "\n" + write_section(records, out_dir, f"Noise and selection — {variant or contact}")
     (out_dir / "summary.md").write_text(text)
     return text
