@@ -23,7 +23,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from examples.overlay_study.parameters import full_sweep, quick_sweep, rng_for  # noqa: E402
+from examples.overlay_study.parameters import confirmation, full_sweep, quick_sweep, rng_for  # noqa: E402
 from examples.overlay_study.sweep import load_records  # noqa: E402
 from dask_processes import bare_environment  # noqa: E402
 
@@ -168,3 +168,17 @@ def test_a_contact_model_the_emulator_lacks_is_refused_not_run_as_rigid(tmp_path
     assert main(["--quick", "--out", str(tmp_path), "--no-progress"]) == 2
     assert "does not implement" in capsys.readouterr().err
     assert not list(tmp_path.rglob("runs.jsonl"))
+
+
+def test_confirm_runs_a_parameterisation_and_the_baseline_on_seeds_the_sweep_never_used(tmp_path):
+    specs = confirmation("lissajous-XZ-7.5Hz-3N", runs=3)
+    assert sorted((s.parameterisation, s.seed) for s in specs) == sorted(
+        [("baseline", k) for k in (5, 6, 7)] + [("lissajous-XZ-7.5Hz-3N", k) for k in (5, 6, 7)])
+    assert not {s.key for s in specs} & {s.key for s in full_sweep()}
+    result = _cli("--confirm", "lissajous-XZ-7.5Hz-3N", "--confirm-runs", "2", "--workers", "2", "--out", str(tmp_path))
+    text = (tmp_path / "rigid" / "confirm-lissajous-XZ-7.5Hz-3N" / "confirm.md").read_text()
+    assert "2 seeds with both runs" in text and "seeds 5–6" in text and "| count > 30 N |" in text
+    assert text.strip() in result.stdout
+    refused = subprocess.run(_command("--confirm", "lissajous-XZ-7Hz-3N"), cwd=ROOT, env=bare_environment(),
+                             capture_output=True, text=True, timeout=200)
+    assert refused.returncode == 2 and "unknown parameterisation" in refused.stderr

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.overlay_study.inference import (  # noqa: E402
     benjamini_hochberg, benjamini_hochberg_t, betainc, interpolate_crossing, null_sweeps, permutation_null, power,
-    runs_needed, t_critical, t_statistics, t_two_sided_p)
+    compare, runs_needed, t_critical, t_statistics, t_two_sided_p)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -235,3 +235,23 @@ def test_runs_needed_for_one_effect_among_270_is_close_to_the_bonferroni_formula
 def test_interpolate_crossing():
     assert interpolate_crossing([0.1, 0.2, 0.3], [-5.0, -15.0, -25.0], -20.0) == pytest.approx(0.25)
     assert interpolate_crossing([0.1, 0.2], [-5.0, -15.0], -30.0) is None
+
+
+def test_a_comparison_reports_the_ratio_of_geometric_means_with_its_t_interval():
+    baseline = np.array([100.0, 120.0, 80.0, 110.0])
+    exact = compare(baseline, baseline * 0.8, paired=True)           # every pair exactly −20 %
+    assert exact["change"] == pytest.approx(-20.0) and exact["low"] == pytest.approx(-20.0)
+    assert exact["p"] < 1e-12            # (the log ratios agree to rounding only)
+    treated = np.array([90.0, 70.0, 95.0, 85.0, 60.0])
+    result = compare(baseline, treated, paired=False)
+    a, b = np.log(baseline), np.log(treated)
+    pooled = (3 * a.var(ddof=1) + 4 * b.var(ddof=1)) / 7
+    se = math.sqrt(pooled * (1 / 4 + 1 / 5))
+    difference = b.mean() - a.mean()
+    assert result["change"] == pytest.approx((math.exp(difference) - 1) * 100)
+    # t(0.975; 7) = 2.364624 (table)
+    assert result["low"] == pytest.approx((math.exp(difference - 2.364624 * se) - 1) * 100, abs=1e-4)
+    assert result["high"] == pytest.approx((math.exp(difference + 2.364624 * se) - 1) * 100, abs=1e-4)
+    assert result["df"] == 7 and result["p"] == pytest.approx(float(t_two_sided_p(difference / se, 7)))
+    with pytest.raises(ValueError, match="one treated run per baseline run"):
+        compare(baseline, treated, paired=True)

@@ -22,7 +22,8 @@ from typing import List, Optional
 from cabinet_emulator.executor import NoWorkers
 
 from .contact import CONTACT_MODELS, UnsupportedContactModel
-from .parameters import SEEDS, full_sweep, quick_sweep
+from .confirm import confirmation_markdown
+from .parameters import SEEDS, confirmation, full_sweep, quick_sweep
 from .report import write_report
 from .run import Setup
 from .variability import PRESETS
@@ -60,6 +61,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-time", type=float, help="simulated seconds before a run counts as jammed "
                                                   f"(default {Setup.max_time:g})")
     p.add_argument("--report-only", action="store_true", help="only write the figures and summary from the results")
+    p.add_argument("--confirm", metavar="NAME", help="instead of the sweep, run one parameterisation (e.g. "
+                   "spiral-XZ-5Hz-4N) and the baseline on fresh seeds and compare them: the test of a sweep's best")
+    p.add_argument("--confirm-runs", type=int, default=20, metavar="N", help="runs each for --confirm (default 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -69,19 +73,26 @@ def main(argv: Optional[List[str]] = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else SEEDS)
     max_time = args.max_time if args.max_time is not None else Setup.max_time
-    if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0 or not args.worker_timeout > 0:
-        print("--seeds must be ≥ 1, --max-time > 0, --sensor-filter ≥ 0 and --worker-timeout > 0", file=sys.stderr)
+    if seeds < 1 or not max_time > 0 or not args.sensor_filter >= 0 or not args.worker_timeout > 0 \
+            or args.confirm_runs < 2:
+        print("--seeds must be ≥ 1, --max-time > 0, --sensor-filter ≥ 0, --worker-timeout > 0 and --confirm-runs ≥ 2",
+              file=sys.stderr)
         return 2
     setup = Setup(contact=args.contact, sensor_filter=args.sensor_filter, max_time=max_time,
                   variability=args.variability, **READINGS[args.reading])
     variant = "+".join([args.contact] + ([f"filter{args.sensor_filter * 1e3:g}ms"] if args.sensor_filter else [])
                        + ([args.variability] if args.variability != "none" else [])
                        + (["rot250"] if args.reading == "rotational" else []))
-    out_dir = args.out / variant / ("quick" if args.quick else "full")
+    out_dir = args.out / variant / (f"confirm-{args.confirm}" if args.confirm else "quick" if args.quick else "full")
     try:
         setup_id = setup.id            # resolves the contact model: refuses one the emulator lacks
+        if args.confirm:
+            specs = confirmation(args.confirm, args.confirm_runs)
+        elif not args.quick:
+            specs = full_sweep(seeds)
+        else:
+            specs = quick_sweep(seeds)
         if not args.report_only:
-            specs = quick_sweep(seeds) if args.quick else full_sweep(seeds)
             result = sweep(specs, setup, out_dir, workers=args.workers, scheduler=args.scheduler,
                            progress=not args.no_progress, worker_timeout=args.worker_timeout)
             print(f"{result['ran']} runs done, {result['skipped']} already in {out_dir / RUNS_FILE}"
@@ -93,13 +104,18 @@ def main(argv: Optional[List[str]] = None) -> int:
               file=sys.stderr)
         return 130
     except (UnsupportedContactModel, SetupMismatch, SweepBusy, NoWorkers, ConnectionError, cf.BrokenExecutor,
-            ModuleNotFoundError) as error:
+            ModuleNotFoundError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     records = [r for r in load_records(out_dir / RUNS_FILE) if r["setup"] == setup_id]
     if not records:
         print(f"no results in {out_dir / RUNS_FILE}", file=sys.stderr)
         return 1
+    if args.confirm:
+        text = confirmation_markdown(records, args.confirm)
+        (out_dir / "confirm.md").write_text(text)
+        print(text)
+        return 0
     text = write_report(records, out_dir, args.contact, setup_id, setup.force_threshold, setup.max_time,
                         setup.sensor_filter, noise=not args.quick, variant=variant)
     print(text)

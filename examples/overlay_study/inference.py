@@ -26,7 +26,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 __all__ = ["betainc", "t_two_sided_p", "t_critical", "benjamini_hochberg", "benjamini_hochberg_t", "lognormal", "NullSweeps", "null_sweeps",
-           "permutation_null", "t_statistics", "power", "runs_needed", "interpolate_crossing"]
+           "permutation_null", "t_statistics", "power", "runs_needed", "interpolate_crossing",
+           "compare"]
 
 _TINY = 1e-300
 
@@ -301,3 +302,25 @@ def interpolate_crossing(x: Sequence[float], y: Sequence[float], level: float) -
         if y[i] * y[i + 1] < 0:
             return float(x[i] + (x[i + 1] - x[i]) * y[i] / (y[i] - y[i + 1]))
     return float(x[-1]) if y[-1] == 0 else None
+
+
+def compare(baseline, treated, paired: bool, level: float = 0.95) -> dict:
+    """The change of ``treated`` against ``baseline`` runs as a ratio of geometric means [%], its
+    confidence interval at ``level``, t, degrees of freedom and the two-sided p-value: a t-test
+    on log values, of the pairs' log ratios (paired, same length, pair i = seed i) or of the two
+    samples with a pooled variance."""
+    a, b = np.log(np.asarray(baseline, dtype=np.float64)), np.log(np.asarray(treated, dtype=np.float64))
+    if paired:
+        if a.shape != b.shape:
+            raise ValueError("paired comparisons need one treated run per baseline run")
+        d = b - a
+        difference, se, df = d.mean(), d.std(ddof=1) / math.sqrt(d.size), d.size - 1
+    else:
+        df = a.size + b.size - 2
+        pooled = ((a.size - 1) * a.var(ddof=1) + (b.size - 1) * b.var(ddof=1)) / df
+        difference, se = b.mean() - a.mean(), math.sqrt(pooled * (1 / a.size + 1 / b.size))
+    t = difference / se if se > 0 else math.copysign(math.inf, difference) if difference else 0.0
+    half = float(t_critical(1.0 - level, df)) * se
+    return {"change": (math.exp(difference) - 1) * 100, "low": (math.exp(difference - half) - 1) * 100,
+            "high": (math.exp(difference + half) - 1) * 100, "t": float(t), "df": int(df),
+            "p": float(t_two_sided_p(t, df)), "runs": int(b.size)}

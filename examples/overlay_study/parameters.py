@@ -14,7 +14,7 @@ from typing import Iterator, List
 import numpy as np
 
 __all__ = ["RunSpec", "PATTERNS", "FREQUENCIES", "AMPLITUDES", "SEEDS", "STUDY_ENTROPY",
-           "full_sweep", "quick_sweep", "rng_for", "parameterisations"]
+           "full_sweep", "quick_sweep", "rng_for", "parameterisations", "confirmation"]
 
 #: Overlay type → where it acts (a TCP-frame axis for sine, a plane for the others).
 PATTERNS = {"sine": ("X", "Y", "Z"), "lissajous": ("XY", "XZ", "YZ"), "spiral": ("XY", "XZ", "YZ")}
@@ -88,6 +88,19 @@ def quick_sweep(seeds: int = 1) -> List[RunSpec]:
     runs = [baseline(s) for s in range(seeds)]
     runs += [RunSpec(*p, seed=s) for p in QUICK for s in range(seeds)]
     return runs
+
+
+def confirmation(name: str, runs: int = 20, first_seed: int = SEEDS) -> List[RunSpec]:
+    """Fresh runs of one parameterisation (named as RunSpec.parameterisation, e.g.
+    "spiral-XZ-5Hz-4N") and of the baseline, on seeds the sweep did not use: the test of a
+    sweep's best, which was selected on the sweep's own runs and is biased by that selection."""
+    known = {p.parameterisation: p for p in parameterisations()}
+    if name not in known:
+        raise ValueError(f"unknown parameterisation {name!r}; names look like "
+                         f"{next(iter(known))!r} (overlay-place-frequency-amplitude)")
+    p = known[name]
+    seeds = range(first_seed, first_seed + runs)
+    return [baseline(s) for s in seeds] + [RunSpec(p.pattern, p.place, p.frequency, p.amplitude, s) for s in seeds]
 
 
 def rng_for(seed: int) -> np.random.Generator:
