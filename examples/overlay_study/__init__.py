@@ -7,7 +7,10 @@ examples/overlay_study.md. As a library:
     record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, seed=0), Setup(contact="rigid"))
 
 Modules, one idea each: parameters (the sweep and its seeds), contact (named contact models),
-run (one run through LibIiwa), sweep (executors, streaming and resume), report (figures and table).
+variability (run-to-run draws: unpaired runs as on a robot), run (one run through LibIiwa), sweep
+(streaming and resume, on cabinet_emulator.executor), report (figures and table), inference (the
+statistics: nulls of the "up to" reductions, power under FDR control), noise_report (the
+report's section on noise and selection), confirm (a sweep's best tested on fresh runs).
 """
 
 from .contact import CONTACT_MODELS, ContactModel, UnsupportedContactModel
@@ -15,6 +18,7 @@ from .parameters import RunSpec, full_sweep, quick_sweep
 from .report import write_report
 from .run import Setup, run_one
 from .sweep import load_records, sweep
+from .variability import PRESETS
 
 __all__ = ["CONTACT_MODELS", "ContactModel", "UnsupportedContactModel", "RunSpec", "full_sweep", "quick_sweep",
-           "Setup", "run_one", "sweep", "load_records", "write_report"]
+           "Setup", "run_one", "sweep", "load_records", "write_report", "PRESETS"]

@@ -143,9 +143,9 @@ def _figure(cells, metric: str, label: str, title: str, path: Path) -> None:
             legend.setdefault(l, h)
     handles, labels = list(legend.values()), list(legend)
     if handles:
-        fig.legend(handles, labels, loc="upper right", ncol=len(handles), fontsize=8)
-    fig.suptitle(title, x=0.02, ha="left", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+        fig.legend(handles, labels, loc="upper right", bbox_to_anchor=(0.995, 0.955), ncol=len(handles), fontsize=8)
+    fig.suptitle(title, x=0.02, y=0.99, ha="left", fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 0.925))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
