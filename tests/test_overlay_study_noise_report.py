@@ -61,9 +61,14 @@ def test_a_planted_effect_stands_out_of_its_null_and_no_effect_does_not():
     assert planted["top"][0][0] == "lissajous XZ"
     assert planted["top"][0][1] == pytest.approx(-50.0, abs=15.0)
     assert planted["p_best_place"] < 0.01
-    p_values = [sweep_facts(design_values(_records(rng_seed=s)), sweeps=200)["metrics"]["time"]["p_best_place"]
-                for s in range(1, 4)]
-    assert min(p_values) > 0.01
+    # Halving a place's 30 parameterisations (CV 20 %, 5 runs): the FDR-held tests find some of
+    # them, and nothing else.
+    for design in ("paired", "unpaired"):
+        found = planted[f"{design}_discoveries"]
+        assert found and all(name.startswith("lissajous-XZ-") for name in found)
+    nothing = [sweep_facts(design_values(_records(rng_seed=s)), sweeps=200)["metrics"]["time"] for s in range(1, 4)]
+    assert min(f["p_best_place"] for f in nothing) > 0.01
+    assert not any(f["paired_discoveries"] or f["unpaired_discoveries"] for f in nothing)
 
 
 def test_the_section_needs_the_whole_design(tmp_path):

@@ -20,7 +20,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .inference import interpolate_crossing, null_sweeps, permutation_null, power, runs_needed
+from .inference import (benjamini_hochberg, interpolate_crossing, null_sweeps, permutation_null, power, runs_needed,
+                        t_two_sided_p)
 from .parameters import PATTERNS, parameterisations
 
 __all__ = ["FIGURE", "design_values", "sweep_facts", "thesis_null", "power_table", "write_section"]
@@ -104,7 +105,9 @@ def sweep_facts(values: Dict[str, np.ndarray], sweeps: int = 2000) -> dict:
                                 sweeps, weights=weights)
         ranked_null = null.ranked()[0]
         order = np.argsort(best)
+        tests = _tests(runs) if metric != "mean" else {}
         facts["metrics"][metric] = {
+            **tests,
             "baseline": float(cells[0]),
             "run_cv": float(within),                                        # within a seed, over its 271 runs
             "paired_cv": float(np.nanstd(ratio, ddof=1)),                   # log ratio to the same seed's baseline
@@ -126,6 +129,25 @@ def sweep_facts(values: Dict[str, np.ndarray], sweeps: int = 2000) -> dict:
     tops = [tuple(name for name, _ in facts["metrics"][m]["top"]) for m in METRICS]
     facts["same_top3_set"] = all(set(t) == set(tops[0]) for t in tops)
     return facts
+
+
+def _tests(runs: np.ndarray) -> dict:
+    """Every parameterisation against the baseline, two-sided t-tests on log values, held at FDR
+    5 % (Benjamini-Hochberg): paired by seed, and unpaired; discoveries and the smallest p."""
+    logs = np.log(np.maximum(runs, 0.5))         # (a count of 0 as half a sample)
+    seeds = logs.shape[0]
+    d = logs[:, 1:] - logs[:, :1]
+    paired = t_two_sided_p(d.mean(axis=0) / (d.std(axis=0, ddof=1) / math.sqrt(seeds)), seeds - 1)
+    base, own = logs[:, :1], logs[:, 1:]
+    pooled = np.sqrt((base.var(axis=0, ddof=1) + own.var(axis=0, ddof=1)) / 2)
+    unpaired = t_two_sided_p((own.mean(axis=0) - base.mean(axis=0)) / (pooled * math.sqrt(2 / seeds)), 2 * seeds - 2)
+    names = [p.parameterisation for p in parameterisations()]
+    out = {}
+    for design, p in (("paired", paired), ("unpaired", unpaired)):
+        found = benjamini_hochberg(p, FDR)
+        out[f"{design}_discoveries"] = [names[i] for i in np.flatnonzero(found)]
+        out[f"{design}_min_p"] = float(p.min())
+    return out
 
 
 def _quantiles(x: np.ndarray) -> dict:
@@ -189,6 +211,8 @@ def power_table(extra_rows: Sequence = (), sweeps: int = 300) -> dict:
             for affected in (1, 30):
                 row["runs"][f"{effect:g}/{affected}"] = runs_needed(effect, cv, design == "paired", TARGET_POWER,
                                                                     affected, q=FDR, sweeps=sweeps, most=4000)
+        row["power_at_thesis_runs"] = {f"{effect:g}": power(_stream(5), effect, cv, RUNS, design == "paired", q=FDR,
+                                                            sweeps=sweeps)["power"] for effect in EFFECTS}
         rows.append(row)
     curves = []
     for design, cv in (("unpaired", 0.20), ("paired", 0.05)):
@@ -232,6 +256,12 @@ def _markdown(facts: dict, null: dict, table: dict) -> str:
               + ". Correlation of a run's log metrics within a seed (count, time, mean force): "
               + ", ".join(f"{v:.2f}" for v in (facts["correlation"][0][1], facts["correlation"][0][2],
                                                facts["correlation"][1][2])) + " (count–time, count–force, time–force).",
+              "", "Every parameterisation tested against the baseline (two-sided t-test on log values, FDR "
+              f"{FDR * 100:.0f} % by Benjamini-Hochberg over the 270): "
+              + "; ".join(f"{LABELS[metric]}: paired by seed {_found(m[metric]['paired_discoveries'])} "
+                          f"(smallest p {m[metric]['paired_min_p']:.3f}), unpaired "
+                          f"{_found(m[metric]['unpaired_discoveries'])} (smallest p {m[metric]['unpaired_min_p']:.3f})"
+                          for metric in ("count", "time")) + ".",
               "", "### The thesis' design when overlays do nothing", "",
               f"Simulated sweeps ({null['sweeps']} per CV): 270 parameterisations × {RUNS} unpaired log-normal runs, "
               f"a {RUNS}-run baseline, no overlay effect. Median [5 %, 95 %] of the best of 30 of one place, and of "
@@ -269,8 +299,19 @@ def _markdown(facts: dict, null: dict, table: dict) -> str:
         runs = row["runs"]
         lines.append(f"| {row['design']} | {row['cv'] * 100:.1f} %{' (' + row['note'] + ')' if row['note'] else ''} | " + " | ".join(
             "> 4000" if runs[f"{e:g}/{a}"] is None else str(runs[f"{e:g}/{a}"]) for e in EFFECTS for a in (1, 30)) + " |")
+    noted = [row for row in table["rows"] if row["note"]]
+    if noted:
+        lines += ["", f"With this sweep's variability, the thesis' {RUNS} runs per parameterisation find a true "
+                      "10 % / 30 % reduction of one parameterisation with probability "
+                  + "; ".join(f"{row['power_at_thesis_runs']['0.1']:.2f} / {row['power_at_thesis_runs']['0.3']:.2f} "
+                              f"({row['design']}, {row['note'].replace('this sweep' + chr(39) + 's ', '')})"
+                              for row in noted) + "."]
     lines.append("")
     return "\n".join(lines)
+
+
+def _found(names: list) -> str:
+    return "no discovery" if not names else f"{len(names)} discoveries ({', '.join(names[:5])}{', …' if len(names) > 5 else ''})"
 
 
 def _band(q: dict) -> str:
