@@ -25,15 +25,15 @@ pytestmark = pytest.mark.timeout(240)
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _records(cv=0.2, seed_cv=0.3, planted=None, factor=0.5, rng_seed=0):
+def _records(cv=0.2, seed_cv=0.3, planted=None, factor=0.5, rng_seed=0, seeds=5):
     """The whole design, log-normal runs: count around 100 and time around 10 s (the same draw, so
     the two are fully correlated), samples above 30 N all at 50 N; each seed scales its runs by a
     common factor (CV ``seed_cv``); ``planted`` (pattern, place) multiplies its runs by ``factor``."""
     rng = np.random.default_rng(rng_seed)
     sigma, seed_sigma = math.sqrt(math.log1p(cv * cv)), math.sqrt(math.log1p(seed_cv * seed_cv))
-    seed_factor = np.exp(rng.standard_normal(5) * seed_sigma)
+    seed_factor = np.exp(rng.standard_normal(seeds) * seed_sigma)
     records = []
-    for spec in full_sweep():
+    for spec in full_sweep(seeds):
         value = seed_factor[spec.seed] * math.exp(sigma * rng.standard_normal() - sigma ** 2 / 2)
         if planted == (spec.pattern, spec.place):
             value *= factor
@@ -49,6 +49,11 @@ def test_the_reported_variability_is_the_one_put_in():
     time = facts["metrics"]["time"]
     # Within a seed the seed's factor cancels; 5 × 271 runs estimate a CV of 20 % to ≈ ±1 %.
     assert time["run_cv"] == pytest.approx(0.2, abs=0.015)
+    # Over the seeds the seed's factor (CV 30 %) adds: √((1 + 0.2²)(1 + 0.3²) − 1) = 36.6 %; 40
+    # seeds draw that factor's spread to ≈ ±4 %.
+    many = sweep_facts(design_values(_records(cv=0.2, seeds=40)), sweeps=50)["metrics"]["time"]
+    assert many["unpaired_cv"] == pytest.approx(math.sqrt(1.04 * 1.09 - 1), abs=0.06)
+    assert many["run_cv"] == pytest.approx(0.2, abs=0.01)
     assert time["effective_cv"] == pytest.approx(0.2, abs=0.03)          # 270 means of 5 runs
     # The log ratio of two independent runs: √2 · σ_log.
     assert time["paired_cv"] == pytest.approx(math.sqrt(2 * math.log1p(0.04)), abs=0.02)

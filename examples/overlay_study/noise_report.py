@@ -95,6 +95,7 @@ def sweep_facts(values: Dict[str, np.ndarray], sweeps: int = 2000) -> dict:
     for metric in METRICS:
         runs = _run_values(values, metric)
         within = np.sqrt(np.nanmean(np.nanvar(runs, axis=1, ddof=1) / np.nanmean(runs, axis=1) ** 2))
+        across = np.sqrt(np.nanmean(np.nanvar(runs, axis=0, ddof=1) / np.nanmean(runs, axis=0) ** 2))
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = np.log(runs[:, 1:] / runs[:, :1])
         cells = _cell_values(values, metric)
@@ -110,6 +111,7 @@ def sweep_facts(values: Dict[str, np.ndarray], sweeps: int = 2000) -> dict:
             **tests,
             "baseline": float(cells[0]),
             "run_cv": float(within),                                        # within a seed, over its 271 runs
+            "unpaired_cv": float(across),                                   # a cell's runs, over the seeds
             "paired_cv": float(np.nanstd(ratio, ddof=1)),                   # log ratio to the same seed's baseline
             "effective_cv": float(np.std(cells[1:], ddof=1) / np.mean(cells[1:]) * math.sqrt(seeds)),
             "best": {PLACES[i]: float(best[i]) for i in range(len(PLACES))},
@@ -237,18 +239,19 @@ def _markdown(facts: dict, null: dict, table: dict) -> str:
     m = facts["metrics"]
     lines = ["## Noise and selection (issue 17)", "",
              "### What this sweep's own runs say", "",
-             f"Run-to-run variability over the {facts['seeds']} seeds' 271 runs each (CV within a seed; the "
-             "paired CV is the spread of the log ratio of a run to its seed's baseline run; the effective CV is "
-             "what the comparison of a parameterisation with the baseline sees, from the spread of the 270 "
-             "parameterisations' means), and the best reduction per place against its exact null (the same runs "
-             "reshuffled within each seed):", "",
-             "| metric | CV within a seed | paired CV | effective CV | best place (its best) | null of the best place: median [5 %, 95 %] | P(null ≤ it) | three best places |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"Run-to-run variability (CVs; {facts['seeds']} seeds × 271 runs): within a seed (over its 271 runs: "
+             "what the seed does not fix), unpaired (over the seeds, the runs of one parameterisation: what a test "
+             "ignoring the seeds sees), paired (the log ratio of a run to its seed's baseline run), effective (what "
+             "the comparison of a parameterisation's mean with the baseline's sees, from the spread of the 270 "
+             "means); and the best reduction per place against its exact null (the same runs reshuffled within "
+             "each seed):", "",
+             "| metric | within a seed | unpaired | paired | effective | best place (its best) | null of the best place: median [5 %, 95 %] | P(null ≤ it) | three best places |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for metric in METRICS:
         f = m[metric]
         top = f["top"]
         q = f["null_best_place"]
-        lines.append(f"| {LABELS[metric]} | {f['run_cv'] * 100:.1f} % | {f['paired_cv'] * 100:.1f} % | "
+        lines.append(f"| {LABELS[metric]} | {f['run_cv'] * 100:.1f} % | {f['unpaired_cv'] * 100:.1f} % | {f['paired_cv'] * 100:.1f} % | "
                      f"{f['effective_cv'] * 100:.1f} % | {top[0][0]} ({_pct(top[0][1], 1)}) | {_pct(q['median'], 1)} "
                      f"[{_pct(q['p5'], 1)}, {_pct(q['p95'], 1)}] | {f['p_best_place']:.2f} | "
                      + ", ".join(name for name, _ in top) + " |")
@@ -390,7 +393,7 @@ def write_section(records: List[dict], out_dir: Path, title: str, sweeps: int = 
     facts = sweep_facts(values, sweeps)
     null = thesis_null(facts["correlation"], sweeps)
     extra = [("paired", facts["metrics"][m]["paired_cv"], f"this sweep's {LABELS[m]}") for m in ("count", "time")]
-    extra += [("unpaired", facts["metrics"][m]["run_cv"], f"this sweep's {LABELS[m]}") for m in ("count", "time")]
+    extra += [("unpaired", facts["metrics"][m]["unpaired_cv"], f"this sweep's {LABELS[m]}") for m in ("count", "time")]
     table = power_table(extra, power_sweeps)
     out_dir = Path(out_dir)
     (out_dir / "noise.json").write_text(json.dumps({"sweep": facts, "thesis_null": null, "power": table},
