@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import importlib
+import subprocess
 import sys
 import threading
 import time
@@ -143,3 +144,13 @@ def test_a_local_executor_gives_concurrent_futures(toy):
     with make_executor(workers=1) as executor:
         future = executor.submit(toyjobs.square, 4)
         assert isinstance(future, cf.Future) and future.result(timeout=120) == 17
+
+
+def test_the_executor_imports_dask_only_for_a_cluster():
+    # An installed package (the learning environments' evaluation) uses the executor without the
+    # "dask" extra: neither the module nor a local batch may import it.
+    code = ("import sys; from cabinet_emulator.executor import make_executor\n"
+            "with make_executor(workers=1) as executor: assert executor.submit(abs, -3).result() == 3\n"
+            "assert not {'dask', 'distributed'} & set(sys.modules), sorted(m for m in sys.modules if 'dask' in m)\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr

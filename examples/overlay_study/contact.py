@@ -17,7 +17,8 @@ Emulator option (``sensor_filter``, a first-order time constant in s): it is the
 Scene options used (cabinet_emulator/scenes.py SLOT_DEFAULTS): grip_stiffness (None = rigid grip,
 else kx, ky, kz [N/m], ka, kb, kc [Nm/rad]), grip_damping, grip_mass, friction (kinetic μ),
 static_friction (μ_s; None = no stick-slip), stribeck_velocity, part_time_constant (slot contact
-time constant [s]; 0.002 = rigid).
+time constant [s]; 0.002 = rigid); the run-to-run variability (variability.py) also draws gap,
+friction and the part's seat_offset / seat_tilt in the grip per run.
 """
 
 from __future__ import annotations
