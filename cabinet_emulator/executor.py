@@ -136,9 +136,11 @@ def make_executor(workers: Optional[int] = None, scheduler: Optional[str] = None
 
     def terminate() -> None:
         # Runs in flight are abandoned (the caller resumes them); waiting for them could take long.
+        # Nothing is cancelled here: the pool, seeing its workers gone, fails every pending future
+        # itself (cancelling them first races with that in Python 3.11: InvalidStateError).
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             process.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        pool.shutdown(wait=True)
 
     executor = Executor(pool, f"{count} local processes", terminate=terminate)
     try:

@@ -127,9 +127,11 @@ def test_variability_draws_are_the_same_on_local_processes_and_on_dask(tmp_path,
 
 def test_ctrl_c_ends_the_sweep_with_one_line_and_keeps_whole_records(tmp_path):
     out = tmp_path / "rigid" / "quick" / "runs.jsonl"
+    # As from a terminal: SIGINT at its default (a suite run in the background inherits it ignored,
+    # and Python then installs no KeyboardInterrupt).
     process = subprocess.Popen(_command("--seeds", "3", "--workers", "2", "--out", str(tmp_path)), cwd=ROOT,
                                env=bare_environment(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True)
+                               start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         while not (out.exists() and out.read_text().count("\n") >= 1):   # a sweep well under way
             assert process.poll() is None, process.communicate()
