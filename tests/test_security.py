@@ -258,6 +258,10 @@ ALLOWED = {
     ("cabinet_emulator/model/__init__.py", "buildModelFromUrdf"),
     ("cabinet_emulator/world.py", "from_file"),
 }
+# Batch tooling shipped in the package that the daemon never imports (checked below): it runs the
+# caller's own code on purpose (tasks pickled for a cluster, the caller's sources sent to its
+# workers), and no peer of an emulator can reach it.
+NOT_IN_THE_DAEMON = {"cabinet_emulator/executor.py", "cabinet_emulator/cluster.py"}
 
 
 def _uses(path: pathlib.Path):
@@ -286,6 +290,8 @@ def test_no_eval_exec_pickle_subprocess_or_file_access_in_the_sources():
     found, allowed_seen = [], set()
     for path in sources:
         relative = path.relative_to(ROOT).as_posix()
+        if relative in NOT_IN_THE_DAEMON:
+            continue
         for name, line in _uses(path):
             if (relative, name) in ALLOWED:
                 allowed_seen.add((relative, name))
@@ -293,6 +299,17 @@ def test_no_eval_exec_pickle_subprocess_or_file_access_in_the_sources():
                 found.append(f"{relative}:{line}: {name}")
     assert not found, "calls that could run code or touch files:\n" + "\n".join(found)
     assert allowed_seen == ALLOWED, f"allow-list entries no longer needed: {ALLOWED - allowed_seen}"
+
+
+def test_the_daemon_and_the_emulator_never_load_the_batch_tooling():
+    modules = sorted(p.replace("/", ".")[:-3] for p in NOT_IN_THE_DAEMON)
+    code = ("import sys\nfrom cabinet_emulator.cli import main\nfrom cabinet_emulator import Emulator\n"
+            "with Emulator(scene='slot') as emulator:\n    emulator.client().state()\n    emulator.advance(0.01)\n"
+            f"print(sorted(set({modules!r}) & set(sys.modules)))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+    assert all((ROOT / p).exists() for p in NOT_IN_THE_DAEMON)
 
 
 def test_the_allow_listed_model_loading_takes_no_peer_data():
