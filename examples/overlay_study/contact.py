@@ -17,7 +17,8 @@ Emulator option (``sensor_filter``, a first-order time constant in s): it is the
 Scene options used (cabinet_emulator/scenes.py SLOT_DEFAULTS): grip_stiffness (None = rigid grip,
 else kx, ky, kz [N/m], ka, kb, kc [Nm/rad]), grip_damping, grip_mass, friction (kinetic μ),
 static_friction (μ_s; None = no stick-slip), stribeck_velocity, part_time_constant (slot contact
-time constant [s]; 0.002 = rigid).
+time constant [s]; 0.002 = rigid); the run-to-run variability (variability.py) also draws gap,
+friction and the part's seat_offset / seat_tilt in the grip per run.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Dict, Mapping, Tuple
 
-__all__ = ["ContactModel", "CONTACT_MODELS", "UnsupportedContactModel", "resolve", "supported_options"]
+__all__ = ["ContactModel", "CONTACT_MODELS", "UnsupportedContactModel", "resolve", "supported_options", "jsonable"]
 
 
 class UnsupportedContactModel(RuntimeError):
@@ -94,10 +95,10 @@ def resolve(name: str, sensor_filter: float = 0.0) -> Tuple[dict, dict, dict]:
         raise UnsupportedContactModel(
             f"contact model {name!r} needs {', '.join(missing)}, which this emulator does not implement")
     effective = {**scene_defaults, **model.scene_options}
-    return dict(model.scene_options), emulator, _jsonable(effective)
+    return dict(model.scene_options), emulator, jsonable(effective)
 
 
-def _jsonable(options: Mapping[str, object]) -> dict:
+def jsonable(options: Mapping[str, object]) -> dict:
     def plain(value):
         if hasattr(value, "tolist"):
             value = value.tolist()
