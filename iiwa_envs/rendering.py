@@ -20,10 +20,11 @@ _DISTANCE, _ELEVATION = 0.9, -25.0     # m, degrees
 _ROBOT_RGBA = (0.88, 0.88, 0.9, 1.0)      # the iiwa's white
 
 
-def render_world(world, renderer, width: int, height: int, look_at, across=None) -> tuple:
+def render_world(world, renderer, width: int, height: int, look_at, across=None, view=None) -> tuple:
     """(renderer, RGB image of shape (height, width, 3)) of the world's current state, looking at
-    ``look_at`` across the direction ``across`` (the slot's axis); pass the returned renderer back
-    in to reuse it (creating one allocates GL buffers)."""
+    ``look_at`` across the direction ``across`` (the slot's axis), or from ``view`` = (distance m,
+    azimuth, elevation degrees); pass the returned renderer back in to reuse it (creating one
+    allocates GL buffers)."""
     m = world.mj_model
     if renderer is None or (renderer.width, renderer.height) != (width, height):
         if renderer is not None:
@@ -42,8 +43,11 @@ def render_world(world, renderer, width: int, height: int, look_at, across=None)
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
     look_at = np.asarray(look_at, dtype=np.float64)
     camera.lookat[:] = look_at
-    camera.distance, camera.elevation = _DISTANCE, _ELEVATION
-    camera.azimuth = _azimuth_across(look_at, np.array([1.0, 0.0, 0.0]) if across is None else np.asarray(across))
+    if view is not None:
+        camera.distance, camera.azimuth, camera.elevation = view
+    else:
+        camera.distance, camera.elevation = _DISTANCE, _ELEVATION
+        camera.azimuth = _azimuth_across(look_at, np.array([1.0, 0.0, 0.0]) if across is None else np.asarray(across))
     renderer.update_scene(world.mj_data, camera=camera)
     return renderer, renderer.render().copy()
 

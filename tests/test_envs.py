@@ -450,3 +450,14 @@ def test_inline_and_tcp_transports_give_the_same_episode(make_env):
     np.testing.assert_array_equal(episodes[0], episodes[1])
     with pytest.raises(ValueError, match="transport"):
         gymnasium.make("libiiwa/Extraction-v0", transport="udp")
+
+
+def test_the_overlay_study_picture_renders_the_slot_scene(tmp_path):
+    from examples.overlay_study import picture
+
+    path = tmp_path / "slot.png"
+    assert picture.main([str(path)]) == 0
+    from matplotlib.image import imread
+
+    image = imread(path)
+    assert image.shape[:2] == (450, 800) and image[..., :3].std() > 0.05
