@@ -1,13 +1,16 @@
 """Run episodes of an extraction environment with a policy and report how they ended.
 
     python -m iiwa_envs.rollout --env libiiwa/Extraction-v0 --policy baseline --episodes 20
-    python -m iiwa_envs.rollout --policy baseline --connect 127.0.0.1:12225 \\
+    python -m iiwa_envs.rollout --policy runs/ppo/checkpoints/best_agent.pt --connect 127.0.0.1:12225 \\
         --task-frame 650,0,550,0,-90,0 --travel 99.5        # a daemon or a cabinet: mm and degrees
 
 Simulated episodes draw their set-up from the thesis' sets unless ``--gap``/``--friction``/
 ``--polar``/``--azimuth`` fix it; an orientation fixed on the command line that the arm cannot
 reach is counted as skipped. On a real cell (``--connect`` to a daemon, ``--listen`` for a
 cabinet) the set-up is the task frame's, and each reset re-inserts the cube with safe motions.
+The policy is 'baseline' (the thesis' scripted one) or a checkpoint of python -m iiwa_envs.train,
+run unchanged: the same environment class, the 60 N force stops, the Lissajous overlay across the
+slot; a checkpoint that does not fit the environment is refused before the robot moves.
 """
 
 from __future__ import annotations
@@ -113,14 +116,18 @@ def _address(text: str):
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m iiwa_envs.rollout", description=__doc__.split("\n\n")[0])
-    p.add_argument("--env", default="libiiwa/Extraction-v0", help="environment id (default %(default)s)")
-    p.add_argument("--policy", default="baseline", help="'baseline', the thesis' scripted policy")
+    p.add_argument("--env", help="environment id (default: a checkpoint's own, else libiiwa/Extraction-v0)")
+    p.add_argument("--policy", default="baseline", metavar="CHECKPOINT|baseline",
+                   help="a checkpoint written by python -m iiwa_envs.train, or 'baseline' (the thesis' scripted "
+                        "policy, the default)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="episode i runs with seed SEED + i")
     p.add_argument("--max-steps", type=int, default=100, help="steps per episode (the thesis evaluates 100)")
     for name, unit in (("gap", "mm"), ("friction", ""), ("polar", "degrees"), ("azimuth", "degrees"), ("roll", "degrees")):
         p.add_argument(f"--{name}", type=float, help=f"fix the {name}{f' [{unit}]' if unit else ''} (simulated)")
     p.add_argument("--no-overlay", action="store_true", help="without the 3 N, 7.5 Hz Lissajous overlay")
+    p.add_argument("--force-limit", type=float, default=60.0, metavar="N",
+                   help="the force stop per flange axis (default %(default)s N, the thesis')")
     real = p.add_argument_group("a real cell (the daemon or a cabinet)")
     real.add_argument("--connect", type=_address, metavar="HOST:PORT", help="a listening emulator daemon")
     real.add_argument("--listen", type=_address, metavar="IP:PORT", help="wait for a cabinet, as LibIiwa() does")
@@ -135,11 +142,14 @@ def parser() -> argparse.ArgumentParser:
 
 
 def make_policy(name: str):
+    """'baseline' or a checkpoint (raises FileNotFoundError or policy.PolicyFileError)."""
     from .baseline import Baseline
 
     if name == "baseline":
         return Baseline()
-    raise SystemExit(f"unknown policy {name!r}: this version runs 'baseline'")
+    from .policy import load_policy
+
+    return load_policy(name)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -152,12 +162,20 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser().parse_args(argv)
     if args.episodes < 1 or args.max_steps < 1:
         parser().error("--episodes and --max-steps must be ≥ 1")
+    if not (math.isfinite(args.force_limit) and args.force_limit > 0):
+        parser().error("--force-limit must be > 0 N")
     real = args.connect or args.listen
-    kwargs = {"overlay": not args.no_overlay}
+    if real and (args.task_frame is None or args.travel is None):
+        parser().error("a real cell needs --task-frame and --travel")
+    try:                                   # before anything connects: a bad file never moves a robot
+        policy = make_policy(args.policy)
+    except (FileNotFoundError, ValueError) as error:      # ValueError: policy.PolicyFileError
+        parser().error(str(error))
+    env_id = args.env or (policy.env_id if getattr(policy, "env_id", None) in iiwa_envs.ENV_IDS
+                          else "libiiwa/Extraction-v0")
+    kwargs = {"overlay": not args.no_overlay, "force_limit": args.force_limit}
     iiwa = None
     if real:
-        if args.task_frame is None or args.travel is None:
-            parser().error("a real cell needs --task-frame and --travel")
         from .cells import TaskFrame
 
         print("connecting ...", file=sys.stderr, flush=True)
@@ -169,9 +187,19 @@ def main(argv: Optional[List[str]] = None) -> int:
         options["gap"] /= 1000.0
     if args.hint is not None:
         options["hint"] = args.hint
-    policy = make_policy(args.policy)
-    env = gymnasium.make(args.env, max_episode_steps=args.max_steps, **kwargs)
     results = []
+    env = None
+    try:
+        env = gymnasium.make(env_id, max_episode_steps=args.max_steps, **kwargs)
+        if hasattr(policy, "observation_size"):
+            policy.begin(env)              # a checkpoint's observation size against the environment's
+    except ValueError as error:            # PolicyFileError, or an option the environment refuses
+        if env is not None:
+            env.close()
+        if iiwa is not None:
+            iiwa.shutdown()
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     try:
         with tqdm(range(args.episodes), unit="episode", file=sys.stderr) as bar:
             for i in bar:
