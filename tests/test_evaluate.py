@@ -168,6 +168,29 @@ def test_a_rerun_skips_the_cells_done_and_refuses_another_set_up(tmp_path, capsy
     assert "another set-up" in capsys.readouterr().err
 
 
+def test_the_set_up_on_the_command_line_reaches_the_scene_and_ranges_are_drawn_per_episode(tmp_path):
+    """A base half as long (50 mm: 49.5 mm of travel instead of 99.5) takes about half the steps; a
+    friction range is drawn per episode from the cell's seed, the same draw for every policy."""
+    still = constant_checkpoint(tmp_path / "still.pt", [0.0, 0.0, 0.0])
+    steps = {}
+    for length in ("100", "50"):
+        out = tmp_path / length
+        assert evaluate_main(["--policy", still, "--out", str(out), "--workers", "0", "--no-figures",
+                              "--polar", "90", "--azimuth", "45,60", "--gaps", "1", "--frictions", "0:1",
+                              "--base-length", length, "--max-steps", "14"]) == 0
+        runs = records(out)
+        config = json.loads((out / "config.json").read_text())
+        assert config["setup"]["scene"]["slot_length"] == pytest.approx(int(length) / 1000)
+        drawn = {r["policy"]: r["drawn"]["friction"] for r in runs if r["azimuth"] == 60}
+        assert drawn["baseline"] == drawn["still.pt"] and 0 <= drawn["baseline"] <= 1
+        assert len({r["drawn"]["friction"] for r in runs if r["policy"] == "baseline"}) == 2
+        steps[length] = [r["steps"] for r in runs if r["policy"] == "baseline" and r["extracted"]]
+        assert read_csv(out / "completion.csv")[("baseline", "0:1", "1")]["cells"] == "2"
+    assert steps["100"] and steps["50"]
+    assert max(steps["50"]) < min(steps["100"])
+    assert np.mean(steps["50"]) == pytest.approx(np.mean(steps["100"]) * 49.5 / 99.5, abs=1.5)
+
+
 # ------------------------------------------------------------------------------ physics
 
 def test_the_baseline_extracts_every_easy_set_up_and_fewer_hard_ones(tmp_path):
