@@ -326,7 +326,7 @@ def _run(tasks: List[Task], workers: Optional[int], scheduler: Optional[str], wo
     return errors
 
 
-def evaluate(args: argparse.Namespace, parse_error) -> int:
+def evaluate(args: argparse.Namespace, parse_error, argv: Sequence[str] = ()) -> int:
     plan = Plan(args)
     if not plan.orientations:
         parse_error("the grid has no orientation")
@@ -386,7 +386,8 @@ def evaluate(args: argparse.Namespace, parse_error) -> int:
                 figures = False
         summary = write_report(out, list(latest.values()), policies, plan.polar, plan.azimuth,
                                [g.label(1000.0) for g in plan.gaps], [f.label() for f in plan.frictions],
-                               plan.describe(policies), figures)
+                               [f"- written by: `python -m iiwa_envs.evaluate {' '.join(argv)}`", *plan.describe(policies)],
+                               figures)
     for label, entry in summary.items():
         t = entry["tally"]
         ratio = "–" if not t.episodes else f"{100 * t.completion:.1f} %"
@@ -405,6 +406,7 @@ def evaluate(args: argparse.Namespace, parse_error) -> int:
 def main(argv: Optional[List[str]] = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     p = parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = p.parse_args(argv)
     if args.max_steps < 1:
         p.error("--max-steps must be ≥ 1")
@@ -413,7 +415,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if not (math.isfinite(args.force_limit) and args.force_limit > 0):
         p.error("--force-limit must be > 0 N")
     try:
-        return evaluate(args, p.error)
+        return evaluate(args, p.error, argv)
     except ValueError as error:        # no reachable orientation, another set-up in OUT, a policy that
         print(f"error: {error}", file=sys.stderr)    # does not fit, a scene option the scene refuses
         return 2

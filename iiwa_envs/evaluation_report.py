@@ -114,6 +114,8 @@ def write_report(out: Path, records: List[dict], policies: Dict[str, str], polar
     if figures:
         lines += ["![completion over friction × gap](completion_friction_gap.png)", "",
                   "![completion over the orientation grid](completion_orientations.png)", ""]
+        if len(frictions) > 1:
+            lines += ["![completion over the orientation grid, per friction](completion_orientations_by_friction.png)", ""]
     (out / "completion.md").write_text("\n".join(lines))
     if figures:
         _figures(out, records, policies, polar, azimuth, gaps, frictions, cells, by_orientation)
@@ -150,26 +152,55 @@ def _figures(out, records, policies, polar, azimuth, gaps, frictions, cells, by_
     fig, axes = plt.subplots(1, len(labels), figsize=(0.5 + 4.6 * len(labels) + 1.0, 4.2), squeeze=False,
                              constrained_layout=True)
     for ax, label in zip(axes[0], labels):
-        grid = np.full((len(polar), len(azimuth)), np.nan)
-        unreachable = np.zeros_like(grid, dtype=bool)
-        for i, p in enumerate(polar):
-            for j, a in enumerate(azimuth):
-                t = by_orientation.get((label, p, a))
-                if t is None:
-                    continue
-                if t.episodes:
-                    grid[i, j] = t.completion
-                else:
-                    unreachable[i, j] = True
-        # Cells by index, labelled with their angles: a grid given as a list need not be evenly spaced.
-        ax.imshow(np.where(unreachable, 1.0, np.nan), cmap="Greys", vmin=0, vmax=4, origin="lower", aspect="auto")
-        image = ax.imshow(np.ma.masked_invalid(grid), cmap="viridis", vmin=0, vmax=1, origin="lower", aspect="auto")
-        for axis, values in ((ax.xaxis, azimuth), (ax.yaxis, polar)):
-            every = max(1, int(math.ceil(len(values) / 12)))
-            axis.set_ticks(range(0, len(values), every), [f"{v:g}" for v in values[::every]])
-        ax.set_xlabel("azimuth (°)")
-        ax.set_ylabel("polar angle (°)")
+        image = _orientation_map(ax, lambda p, a: by_orientation.get((label, p, a)), polar, azimuth)
         ax.set_title(f"{label}: completion over gaps × frictions\n(grey: unreachable)", fontsize=10)
     fig.colorbar(image, ax=axes[0].tolist(), label="completion ratio", shrink=0.9)
     fig.savefig(out / "completion_orientations.png", dpi=110)
     plt.close(fig)
+    if len(frictions) < 2:
+        return
+    # One map per friction (over the gaps), a row per policy: where on the grid friction bites.
+    by_friction = tally(records, ("policy", "friction", "polar", "azimuth"))
+    columns = min(len(frictions), 5)
+    per_policy = math.ceil(len(frictions) / columns)
+    fig, axes = plt.subplots(per_policy * len(labels), columns, figsize=(1.2 + 2.4 * columns, 0.6 + 2.2 * per_policy * len(labels)),
+                             squeeze=False, sharex=True, sharey=True, constrained_layout=True)
+    for ax in axes.ravel():
+        ax.set_visible(False)
+    for k, label in enumerate(labels):
+        for n, mu in enumerate(frictions):
+            ax = axes[k * per_policy + n // columns, n % columns]
+            ax.set_visible(True)
+            image = _orientation_map(ax, lambda p, a: by_friction.get((label, mu, p, a)), polar, azimuth, ticks=5)
+            ax.set_title(f"{label}, μ = {mu}", fontsize=8)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+    fig.supxlabel("azimuth (°)", fontsize=9)
+    fig.supylabel("polar angle (°)", fontsize=9)
+    fig.colorbar(image, ax=axes.ravel().tolist(), label="completion over the gaps; grey: unreachable", shrink=0.6)
+    fig.savefig(out / "completion_orientations_by_friction.png", dpi=100)
+    plt.close(fig)
+
+
+def _orientation_map(ax, tally_at, polar, azimuth, ticks: int = 12):
+    """Completion per orientation on ``ax`` (grey where every cell was skipped); the image."""
+    grid = np.full((len(polar), len(azimuth)), np.nan)
+    unreachable = np.zeros_like(grid, dtype=bool)
+    for i, p in enumerate(polar):
+        for j, a in enumerate(azimuth):
+            t = tally_at(p, a)
+            if t is None:
+                continue
+            if t.episodes:
+                grid[i, j] = t.completion
+            else:
+                unreachable[i, j] = True
+    # Cells by index, labelled with their angles: a grid given as a list need not be evenly spaced.
+    ax.imshow(np.where(unreachable, 1.0, np.nan), cmap="Greys", vmin=0, vmax=4, origin="lower", aspect="auto")
+    image = ax.imshow(np.ma.masked_invalid(grid), cmap="viridis", vmin=0, vmax=1, origin="lower", aspect="auto")
+    for axis, values in ((ax.xaxis, azimuth), (ax.yaxis, polar)):
+        every = max(1, int(math.ceil(len(values) / ticks)))
+        axis.set_ticks(range(0, len(values), every), [f"{v:g}" for v in values[::every]])
+    ax.set_xlabel("azimuth (°)")
+    ax.set_ylabel("polar angle (°)")
+    return image
