@@ -97,7 +97,7 @@ def _length_mm(text: str) -> float:
 def parser() -> argparse.ArgumentParser:
     from cabinet_emulator.cli import _scene_option
 
-    p = argparse.ArgumentParser(prog="python -m iiwa_envs.evaluate", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="python -m iiwa_envs.evaluate", description=__doc__,
                                 epilog="See iiwa_envs/README.md, 'Evaluation'.",
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", action="append", required=True, metavar="CHECKPOINT|baseline",
@@ -110,7 +110,8 @@ def parser() -> argparse.ArgumentParser:
     grid = p.add_argument_group("the orientation grid (degrees; see cabinet_emulator.slotted_base.opening_direction)")
     grid.add_argument("--polar-range", type=_pair, default=POLAR_RANGE, metavar="LOW,HIGH", help="default 0,180")
     grid.add_argument("--polar-step", type=float, default=10.0, help="default %(default)s")
-    grid.add_argument("--azimuth-range", type=_pair, default=AZIMUTH_RANGE, metavar="LOW,HIGH", help="default -90,90")
+    grid.add_argument("--azimuth-range", type=_pair, default=AZIMUTH_RANGE, metavar="LOW,HIGH",
+                      help="default -90,90 (a negative one needs the =: --azimuth-range=-60,60)")
     grid.add_argument("--azimuth-step", type=float, default=5.0, help="default %(default)s")
     grid.add_argument("--closed-grid", action="store_true",
                       help="include both ends of each range (19 × 37 = 703 by default; without: 18 × 36 = 648, the thesis' count)")

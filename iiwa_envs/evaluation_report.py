@@ -31,15 +31,6 @@ def _number(value: float):
     return "" if isinstance(value, float) and math.isnan(value) else (round(value, 4) if isinstance(value, float) else value)
 
 
-def _axis(values: Sequence[float]) -> str:
-    values = sorted(values)
-    if len(values) > 2:
-        steps = set(np.round(np.diff(values), 6))
-        if len(steps) == 1:
-            return f"{values[0]:g}–{values[-1]:g}° in {steps.pop():g}° steps ({len(values)})"
-    return ", ".join(f"{v:g}" for v in values) + f"° ({len(values)})"
-
-
 def reachability_map(records: List[dict], polar: Sequence[float], azimuth: Sequence[float]) -> List[str]:
     """One text row per polar angle: '#' an orientation with an episode in every cell, 'w' skipped
     in every cell (unreachable), '+' skipped in some cells only."""

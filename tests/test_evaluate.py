@@ -131,6 +131,21 @@ def test_completion_is_counted_right_and_skipped_orientations_are_counted(tmp_pa
         assert imread(out / figure).std() > 0.05         # a picture, not a blank canvas
 
 
+def test_a_hinted_checkpoint_runs_on_its_own_environment_and_the_baseline_on_the_unhinted_one(tmp_path):
+    hinted = constant_checkpoint(tmp_path / "hinted.pt", [0.0, 0.0, 0.0], 12, "libiiwa/HintedExtraction-v0")
+    out = tmp_path / "eval"
+    assert evaluate_main(["--policy", hinted, "--out", str(out), "--workers", "0", "--no-figures", *TINY]) == 0
+    table = read_csv(out / "completion.csv")
+    assert table[("hinted.pt", "0", "1")]["env_id"] == "libiiwa/HintedExtraction-v0"
+    assert table[("baseline", "0", "1")]["env_id"] == "libiiwa/Extraction-v0"
+    assert table[("baseline", "0", "1")]["extracted"] == "1" and table[("hinted.pt", "0", "1")]["extracted"] == "0"
+    config = json.loads((out / "config.json").read_text())["policies"]
+    assert len(config["hinted.pt"]["checkpoint_sha256"]) == 64 and config["baseline"]["checkpoint_sha256"] is None
+    # the same label for another file: refused, the folder's results are another policy's
+    constant_checkpoint(tmp_path / "hinted.pt", [0.0, 0.1, 0.0], 12, "libiiwa/HintedExtraction-v0")
+    assert evaluate_main(["--policy", hinted, "--out", str(out), "--workers", "0", "--no-figures", *TINY]) == 2
+
+
 def test_local_processes_and_a_dask_cluster_give_the_same_numbers(tmp_path):
     from dask_processes import dask_cluster
 
