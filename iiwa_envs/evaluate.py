@@ -36,6 +36,7 @@ from .evaluation import (
     NoReachableOrientation, PolicySource, Setting, Setup, Task, axis_values, cell_key, orientation_grid,
     run_task,
 )
+from . import ENV_IDS
 from .scenario import AZIMUTH_RANGE, FRICTIONS, GAPS, POLAR_RANGE
 
 try:
@@ -103,7 +104,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", action="append", required=True, metavar="CHECKPOINT|baseline",
                    help="a checkpoint written by python -m iiwa_envs.train, or 'baseline'; repeat to compare")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="results folder (created; reruns resume)")
-    p.add_argument("--env", help="the checkpoints' environment id (default: the one each was trained on)")
+    p.add_argument("--env", choices=ENV_IDS, help="the checkpoints' environment id (default: the one each was trained on)")
     p.add_argument("--no-baseline", action="store_true", help="do not add the baseline to a checkpoint's evaluation")
     p.add_argument("--max-steps", type=int, default=100, help="steps per episode (default %(default)s, the thesis')")
     p.add_argument("--seed", type=int, default=0, help="seeds every cell's episode (ranges and hints are drawn from it)")
@@ -405,6 +406,8 @@ def evaluate(args: argparse.Namespace, parse_error, argv: Sequence[str] = ()) ->
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from cabinet_emulator.executor import NoWorkers
+
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     p = parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -420,6 +423,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ValueError as error:        # no reachable orientation, another set-up in OUT, a policy that
         print(f"error: {error}", file=sys.stderr)    # does not fit, a scene option the scene refuses
         return 2
+    except (NoWorkers, ConnectionError) as error:    # a cluster gone or never there: what finished is kept
+        print(f"error: {error}; run the same command again to resume", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -304,3 +304,10 @@ def test_a_checkpoint_extracts_on_the_daemon_through_the_client(daemon, tmp_path
     assert rollout_main(["--policy", "baseline", "--connect", f"127.0.0.1:{d.port}", "--task-frame", match.group(1),
                          "--travel", match.group(2), "--episodes", "1", "--max-steps", "30"]) == 0
     assert "completion 1/1 = 100.0 %" in capsys.readouterr().out
+    # a policy that pushes into the base is stopped by the 60 N stop, not by the base
+    push = constant_checkpoint(tmp_path / "push.pt", -0.99 * full_length_step(frame.opening_direction))
+    assert rollout_main(["--policy", push, "--connect", f"127.0.0.1:{d.port}", "--task-frame", match.group(1),
+                         "--travel", match.group(2), "--episodes", "1", "--max-steps", "10", "--json", str(report)]) == 0
+    assert "completion 0/1 = 0.0 %" in capsys.readouterr().out
+    (episode,) = json.loads(report.read_text())["episodes"]
+    assert episode["stop"] == "force" and episode["peak_force"] >= 60.0 and episode["progress"] < 0.01, episode
