@@ -199,6 +199,8 @@ def _policies(args, parse_error) -> List[PolicySource]:
     from .policy import PolicyFileError
 
     sources: List[PolicySource] = []
+    if len(set(args.policy)) < len(args.policy):
+        parse_error("a --policy is given twice")
     for name in args.policy:
         if name == "baseline":
             source = PolicySource.baseline()
@@ -207,10 +209,8 @@ def _policies(args, parse_error) -> List[PolicySource]:
                 source = PolicySource.from_file(name, args.env)
             except (FileNotFoundError, PolicyFileError) as error:
                 parse_error(str(error))
-            if any(s.label == source.label for s in sources):
+            if any(s.label == source.label for s in sources):     # two files of one name: their paths
                 source = PolicySource(name, source.env_id, source.checkpoint, source.digest)
-        if any(s.label == source.label for s in sources):
-            parse_error(f"--policy {name} is given twice")
         sources.append(source)
     if not args.no_baseline and all(s.label != "baseline" for s in sources):
         sources.append(PolicySource.baseline())
@@ -234,18 +234,16 @@ def check_before_running(plan: Plan, sources: List[PolicySource]) -> None:
             if source.checkpoint is not None:                 # PolicyFileError on another observation size
                 source.load().begin(envs[source.env_id])
         seating = next(iter(envs.values())).unwrapped.cell.seating
-        reasons: Dict[str, int] = {}
+        first = None
         for polar, azimuth in plan.orientations:
             for gap in sorted({g.low for g in plan.gaps}):
                 try:
                     seating.solve(polar, azimuth, None, gap, plan.frictions[0].low)
                     return
                 except Unreachable as why:
-                    reason = str(why).split(" (")[0]
-                    reasons[reason] = reasons.get(reason, 0) + 1
-        listed = "; ".join(f"{n} × {r}" for r, n in sorted(reasons.items(), key=lambda kv: -kv[1])[:3])
+                    first = first or f"at polar {polar:g}°, azimuth {azimuth:g}°: {why}"
         raise NoReachableOrientation(f"none of the {len(plan.orientations)} orientations of the grid can be reached "
-                                     f"by the arm ({listed}); see the reachability map in iiwa_envs/README.md")
+                                     f"by the arm ({first}); see the reachability map in iiwa_envs/README.md")
     finally:
         for env in envs.values():
             env.close()
