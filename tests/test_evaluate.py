@@ -147,16 +147,24 @@ def test_a_hinted_checkpoint_runs_on_its_own_environment_and_the_baseline_on_the
 
 
 def test_local_processes_and_a_dask_cluster_give_the_same_numbers(tmp_path):
+    """The baseline and a checkpoint as training writes them (random weights, an observation
+    scaler), whose bytes go to the workers with each task: the same records, to the last digit."""
     from dask_processes import dask_cluster
+    from iiwa_envs.policy import Scaler
 
-    args = ["--policy", "baseline", *TINY, "--azimuth", "0,60,90", "--frictions", "0,1", "--gaps", "0,1"]
+    torch.manual_seed(3)
+    scaler = Scaler(np.zeros(12), np.r_[np.full(6, 1e-4), np.full(3, 100.0), np.ones(3)])
+    save_policy(str(tmp_path / "random.pt"), PolicyNetwork(12, 3, (64, 64)), "libiiwa/HintedExtraction-v0", "ppo", scaler)
+    args = ["--policy", str(tmp_path / "random.pt"), *TINY, "--azimuth", "0,60,90", "--frictions", "0,1", "--gaps", "0,1"]
     outs = {name: tmp_path / name for name in ("here", "local", "dask")}
     assert evaluate_main([*args, "--out", str(outs["here"]), "--workers", "0", "--no-figures"]) == 0
     assert evaluate_main([*args, "--out", str(outs["local"]), "--workers", "2", "--no-figures"]) == 0
     with dask_cluster(tmp_path / "logs", workers=1) as cluster:
         assert evaluate_main([*args, "--out", str(outs["dask"]), "--scheduler", cluster.address, "--no-figures"]) == 0
     expected = records(outs["here"])
-    assert len(expected) == 12 and sum(r["skipped"] is not None for r in expected) == 4
+    assert len(expected) == 24 and sum(r["skipped"] is not None for r in expected) == 8
+    assert {r["policy"] for r in expected} == {"random.pt", "baseline"}
+    assert all(1 <= r["steps"] <= 14 for r in expected if r["skipped"] is None)
     for name in ("local", "dask"):
         assert records(outs[name]) == expected, name
         assert (outs[name] / "completion.csv").read_text() == (outs["here"] / "completion.csv").read_text()
