@@ -125,7 +125,7 @@ class PolicySource:
         from .policy import load_policy
 
         with tempfile.TemporaryDirectory() as directory:
-            path = os.path.join(directory, self.label if self.label.endswith(".pt") else self.label + ".pt")
+            path = os.path.join(directory, os.path.basename(self.label))   # a label may be a path
             with open(path, "wb") as f:
                 f.write(self.checkpoint)
             return load_policy(path)
