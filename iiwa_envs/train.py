@@ -45,11 +45,11 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-__all__ = ["main", "parser", "plot_curve", "RESUME_FORMAT"]
+__all__ = ["main", "parser", "RESUME_FORMAT"]
 
 RESUME_FORMAT = "libiiwa-train-resume/1"
 SEGMENT_SEED_STRIDE = 100_000
-WINDOW = 100                    # episodes in the mean return that selects the best policy (skrl's)
+WINDOW = 100                    # episodes in the mean return that selects the best policy (skrl's, curves')
 EPISODE_FIELDS = ("timestep", "seconds", "env", "return", "length", "extracted", "stop")
 
 
@@ -252,46 +252,6 @@ class Episodes:
         self.file.close()
 
 
-def plot_curve(episodes_csv: str, png: str, title: str, window: int = WINDOW) -> bool:
-    """The learning curve: mean return and extracted fraction over the last ``window`` episodes,
-    against timesteps. False when there is no finished episode to plot."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with open(episodes_csv) as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return False
-    t = np.array([int(r["timestep"]) for r in rows])
-    returns = np.array([float(r["return"]) for r in rows])
-    extracted = np.array([float(r["extracted"]) for r in rows])
-
-    def trailing(x):
-        c = np.cumsum(np.insert(x, 0, 0.0))
-        n = np.minimum(np.arange(1, len(x) + 1), window)
-        return (c[1:] - c[np.arange(1, len(x) + 1) - n]) / n
-
-    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    top.plot(t, returns, ".", ms=2, alpha=0.25, color="tab:blue", label="episode")
-    top.plot(t, trailing(returns), color="tab:blue", label=f"mean of the last {window}")
-    top.set_ylabel("episode return")
-    top.legend(loc="upper left", fontsize=8)
-    bottom.plot(t, 100 * trailing(extracted), color="tab:green")
-    bottom.set_ylabel(f"extracted, last {window} (%)")
-    bottom.set_ylim(-2, 102)
-    bottom.set_xlabel("timestep (each steps every environment)")
-    top.set_title(title, fontsize=10)
-    for axis in (top, bottom):
-        axis.grid(alpha=0.3)
-    figure.tight_layout()
-    figure.savefig(f"{png}.part.png", dpi=110)
-    plt.close(figure)
-    os.replace(f"{png}.part.png", png)
-    return True
-
-
 # -- the agent's state ---------------------------------------------------------------------------
 
 def _agent_state(agent) -> Dict:
@@ -355,6 +315,7 @@ def train(args) -> int:
     import torch
     from tqdm import tqdm
 
+    from . import curves
     from .agents import deployable, describe, make_agent, resolved_config
     from .policy import save_policy
 
@@ -536,8 +497,8 @@ def train(args) -> int:
                               best_timestep=best["timestep"],
                               steps_per_second=round((timestep - start) * args.envs / max(time.monotonic() - began, 1e-9), 2))
         run.write_config(config)
-        plot_curve(run.episodes, run.curve, f"{agent_name.upper()} on {env_id}, {args.envs} env(s): "
-                                            f"{_transitions(config, timestep)} transitions")
+        curves.plot([(agent_name, run.episodes)], run.curve, f"{agent_name.upper()} on {env_id}, {args.envs} "
+                    f"env(s): {_transitions(config, timestep)} transitions")
     finally:
         signal.signal(signal.SIGINT, interrupt_handler)
     print(_status(timestep, episodes, best, began) + f"; stopped by {stop.reason or 'timesteps'}", file=sys.stderr)

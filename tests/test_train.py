@@ -221,3 +221,21 @@ def test_a_resume_that_would_change_the_run_is_refused(ppo_run, capsys):
         assert train.main(["--resume", run] + argv) == 2
         assert message in capsys.readouterr().err
     assert _config(run)["segments"][-1]["reached_timestep"] == reached
+
+
+def test_the_learning_curve_is_the_trailing_mean_of_the_episodes(ppo_run, tmp_path, capsys):
+    from iiwa_envs import curves
+
+    values = np.random.default_rng(1).normal(size=250)
+    expected = [values[max(0, i - 99):i + 1].mean() for i in range(250)]
+    np.testing.assert_allclose(curves.trailing_mean(values), expected, rtol=1e-12, atol=1e-12)
+    run, _ = ppo_run
+    data = curves.read_episodes(os.path.join(run, "episodes.csv"))
+    assert len(data["return"]) == len(_episodes(run)) and set(np.unique(data["extracted"])) <= {0.0, 1.0}
+    out = str(tmp_path / "both.png")
+    assert curves.main([f"hinted={run}", run, "--out", out]) == 0
+    with open(out, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        curves.main([str(tmp_path / "not-a-run"), "--out", out])
+    assert "no episodes.csv" in capsys.readouterr().err
