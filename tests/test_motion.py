@@ -269,6 +269,11 @@ def test_circ_refuses_degenerate_points():
         CartesianCirc([0, 0, 0.5], r, [0, 0, 0.5], [0.2, 0.2, 0.5], CART)
     with pytest.raises(DegeneratePath, match="coincide"):
         CartesianCirc([0, 0, 0.5], r, [0.1, 0.2, 0.5], [0, 0, 0.5], CART)
+    # An auxiliary point 1e20 m away beside a close start and end: the end's angle on that circle
+    # is below rounding (found by the fuzz test as a ZeroDivisionError that killed the frame).
+    with pytest.raises(DegeneratePath, match="numerically collinear"):
+        CartesianCirc([0.5, 0, 0.6], r, [-1.4267738509897323e20, -1.3504510003701391e19, -7.695146401767057e19],
+                      [-0.9227417685154136, 0.25845279091298756, 0.0314505458523574], CART)
 
 
 def test_circ_tight_arc_caps_speed_by_centripetal_acceleration():

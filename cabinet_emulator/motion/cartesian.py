@@ -176,6 +176,10 @@ class CartesianCirc(_PathMotion):
         self._e1 = (p0 - self.center) / self.radius
         self._e2 = np.cross(normal / np.linalg.norm(normal), self._e1)
         self.sweep = self._angle_of(pe)
+        if not 0.0 < self.sweep * self.radius < math.inf:
+            # Points far apart beside a close pair (an auxiliary point 1e20 m away, say) pass the
+            # collinearity test yet leave the end's angle below rounding: no arc to follow.
+            raise DegeneratePath("CIRC points are numerically collinear: no arc through them")
         self.auxiliary_u = self._angle_of(pa) / self.sweep
         self._goal = _standstill(pe, self.rotation)
         self._no_rotation = np.zeros(3)
