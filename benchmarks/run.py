@@ -5,7 +5,8 @@
 
 1. Poll round trip: LibIiwa → daemon (another process, realtime physics running), beside a bare
    loopback echo of the same frame sizes in another process (the floor, benchmarks/echo.py), in
-   alternating blocks; pinned with the peers on another core, and all on one core.
+   alternating blocks; in the default placement (nothing pinned, as a user runs them), pinned with
+   the peers on another core, and all on one core.
 2. Servo streaming: a 1 kHz loop of joint targets in the servo interface against the daemon.
 3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control (2.5 s
    segments, and back to back) and Cartesian impedance with the peg in the slot; five rounds each,
@@ -41,7 +42,8 @@ def percentiles(samples):
 
 
 def _pinned(cpus):
-    """A preexec_fn that confines a child process (and every thread it starts) to ``cpus``."""
+    """A preexec_fn that confines a child process (and every thread it starts) to ``cpus``; None
+    leaves it to the scheduler."""
     return None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
 
 
@@ -94,26 +96,31 @@ class EchoFloor:
 
 
 def placements():
-    """Where the poll benchmark puts its processes: (name, this process's CPU, the peers' CPU).
+    """Where the poll benchmark puts its processes: (name, this process's CPU, the peers' CPU),
+    None for "wherever the scheduler puts them".
 
-    Placement decides the floor: waking a process on the other vCPU of this VM costs ~25 µs each
-    way (the guest halts idle vCPUs at once), on the same one it costs a context switch. Left to
-    the scheduler, the echo and the daemon land differently from run to run, so the ratio would
-    compare two placements; pinned, poll and floor share one."""
+    The default placement pins nothing: what a user running a client and the daemon gets. Pinned,
+    the benchmark's process is on one CPU and the daemon and the echo together on another (or all
+    on one CPU): placement decides the floor (waking a process on the other vCPU of this VM costs
+    ~25 µs each way, as the guest halts idle vCPUs at once; on the same one it costs a context
+    switch), and pinned, poll and floor are sure to share one."""
     cpus = sorted(os.sched_getaffinity(0))
     one = [("one core", cpus[0], cpus[0])]
-    return ([("separate cores", cpus[0], cpus[1])] if len(cpus) > 1 else []) + one
+    return [("default placement", None, None)] + \
+        ([("separate cores", cpus[0], cpus[1])] if len(cpus) > 1 else []) + one
 
 
-def bench_poll(count: int, client_cpu: int, peer_cpu: int, block: int = 500):
+def bench_poll(count: int, client_cpu=None, peer_cpu=None, block: int = 500):
     """Polls and floor round trips in alternating blocks, so both see the same machine (a shared
-    VM's speed drifts by tens of percent within a minute)."""
+    VM's speed drifts by tens of percent within a minute). A CPU of None pins nothing."""
     affinity = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, {client_cpu})
-    floor = EchoFloor(cpus={peer_cpu})
+    if client_cpu is not None:
+        os.sched_setaffinity(0, {client_cpu})
+    peers = None if peer_cpu is None else {peer_cpu}
+    floor = EchoFloor(cpus=peers)
     times, floor_times, polling = [], [], 0.0
     try:
-        with daemon("--clock", "realtime", cpus={peer_cpu}) as (_, host, port, _ready):
+        with daemon("--clock", "realtime", cpus=peers) as (_, host, port, _ready):
             with LibIiwa.connect(host, port, timeout=5) as iiwa:
                 for _ in range(200):
                     iiwa.state()
@@ -208,41 +215,51 @@ def bench_startup():
     return import_with_python - bare_python, bare_python, ready, rss
 
 
+PARTS = ("poll", "servo", "simulation", "startup")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--only", action="append", choices=PARTS, metavar="PART",
+                        help=f"run only this part, one of {', '.join(PARTS)} (repeatable)")
     args = parser.parse_args()
+    parts = args.only or PARTS
     polls = 3000 if args.quick else 20000
     rows = []
-    for place, client_cpu, peer_cpu in placements():
+    for place, client_cpu, peer_cpu in (placements() if "poll" in parts else ()):
         poll, rate, floor = bench_poll(polls, client_cpu, peer_cpu)
-        # The targets are for the daemon on a core of its own; on one core the client, the daemon's
-        # server thread and its physics thread take turns (reported, not a target).
-        shared = client_cpu == peer_cpu
-        where = f"poll, {place} (CPU {client_cpu} → {peer_cpu})"
+        # The targets are for a client and a daemon as a user runs them (default placement) and
+        # for the daemon on a core of its own; all on one core the client, the daemon and the
+        # echo take turns on one vCPU (reported, not a target).
+        shared = client_cpu is not None and client_cpu == peer_cpu
+        where = f"poll, {place}" + ("" if client_cpu is None else f" (CPU {client_cpu} → {peer_cpu})")
         rows.append((f"{where} p50", f"{poll['p50']:.0f} µs", f"echo floor p50 {floor['p50']:.0f} µs",
-                     f"{poll['p50'] / floor['p50']:.2f}× floor" + ("" if shared else " (target ≤ 2.5×)")))
+                     f"{poll['p50'] / floor['p50']:.2f}× floor" + ("" if shared else " (target ≤ 2.0×)")))
         rows.append((f"{where} p99", f"{poll['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs",
-                     "" if shared else "target ≤ 500 µs"))
+                     "" if shared else "target ≤ 250 µs"))
         rows.append((f"{where} max", f"{poll['max']:.0f} µs", f"echo floor max {floor['max']:.0f} µs", ""))
         rows.append((f"{where}, polls/s", f"{rate:.0f}", f"echo {1e6 / floor['p50']:.0f} (from p50)", ""))
-    servo_rate, late = bench_servo(2.0 if args.quick else 10.0)
-    rows.append(("servo streaming rate", f"{servo_rate:.0f} Hz", "loop target 1000 Hz", "target ≥ 990 Hz"))
-    rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 1 %"))
-    sim = bench_simulation(5.0 if args.quick else 20.0)
+    if "servo" in parts:
+        servo_rate, late = bench_servo(2.0 if args.quick else 10.0)
+        rows.append(("servo streaming rate", f"{servo_rate:.0f} Hz", "loop target 1000 Hz", "target ≥ 990 Hz"))
+        rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 0.1 %"))
+    if "simulation" in parts:
+        sim = bench_simulation(5.0 if args.quick else 20.0)
 
-    def factor(name):
-        median, low, high = sim[name]
-        return f"{median:.1f}× ({low:.0f}–{high:.0f}×)"
-    rows.append(("real-time factor, PTP, position", factor("ptp_position"), "wall clock = 1×", "target ≥ 50×"))
-    rows.append(("real-time factor, PTP back to back", factor("ptp_position_moving"), "wall clock = 1×",
-                 "every tick in motion"))
-    rows.append(("real-time factor, slot, Cartesian imp.", factor("slot_cartesian_impedance"),
-                 "wall clock = 1×", "target ≥ 20×"))
-    import_time, bare, ready, rss = bench_startup()
-    rows.append(("client import time", f"{import_time * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
-    rows.append(("daemon ready to accept", f"{ready * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
-    rows.append(("daemon RSS", f"{rss:.0f} MiB", "", ""))
+        def factor(name):
+            median, low, high = sim[name]
+            return f"{median:.1f}× ({low:.0f}–{high:.0f}×)"
+        rows.append(("real-time factor, PTP, position", factor("ptp_position"), "wall clock = 1×", "target ≥ 50×"))
+        rows.append(("real-time factor, PTP back to back", factor("ptp_position_moving"), "wall clock = 1×",
+                     "every tick in motion"))
+        rows.append(("real-time factor, slot, Cartesian imp.", factor("slot_cartesian_impedance"),
+                     "wall clock = 1×", "target ≥ 20×"))
+    if "startup" in parts:
+        import_time, bare, ready, rss = bench_startup()
+        rows.append(("client import time", f"{import_time * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
+        rows.append(("daemon ready to accept", f"{ready * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
+        rows.append(("daemon RSS", f"{rss:.0f} MiB", "", ""))
     print(f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}\n")
     widths = [max(len(r[i]) for r in rows) for i in range(4)]

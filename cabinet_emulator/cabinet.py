@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
@@ -80,20 +81,22 @@ class Cabinet:
         self.clock = make_clock(clock, self.arm.tick, timestep, self.lock)
         self._handlers: Dict[int, Callable[[np.ndarray], Optional[float]]] = self._dispatch_table()
         self.last_refusal = ""
+        self._owed: Optional[float] = None   # a synchronous motion's reply waits: its time limit [s]
         self._measured = np.zeros(STATE_LENGTH)
         self._measured_key = None
 
     # -- life cycle -----------------------------------------------------------------------------
 
     def start(self) -> None:
+        """Simulated time starts now (it moves when whoever serves the cabinet calls keep_time())."""
         if self.clock.name == "realtime":
-            # Real time leaves the simulation thread idle most of each tick: it computes the state
-            # there, so that a poll only copies it instead of waiting for the computation.
+            # Real time leaves the server idle most of each tick: the state is computed after the
+            # ticks, so that a poll only copies it instead of waiting for the computation.
             self.clock.after_ticks = self._measurements
         self.clock.start()
 
     def close(self) -> None:
-        self.clock.stop()
+        pass
 
     def advance(self, seconds: float) -> int:
         """Manual clock only: simulate ``seconds`` more."""
@@ -105,6 +108,7 @@ class Cabinet:
         """A new peer: the application starts afresh (defaults, no conditions, no tool, no motion);
         the arm stays where it is."""
         with self.lock:
+            self._owed = None
             self.arm.stop()
             self.arm.broken = False
             self.settings = Settings()
@@ -127,23 +131,73 @@ class Cabinet:
             self.new_session()
 
     def peer_lost(self) -> None:
-        """The peer vanished: stop the arm, as the real application ends (and brakes) then."""
+        """The peer vanished: stop the arm, as the real application ends (and brakes) then; a
+        synchronous motion it was waiting for has failed."""
         with self.lock:
+            if self._owed is not None:
+                self._synchronous_failed("synchronous motion did not end (peer gone or motion stuck)")
             self.arm.stop()
+
+    # -- time -----------------------------------------------------------------------------------
+
+    def keep_time(self) -> Optional[float]:
+        """Run the control ticks that are due now (the clock decides which); returns how long [s]
+        the caller may wait before calling again, None for "until a command or advance()"."""
+        return self.clock.run(None if self._owed is None else self._motion_over)
+
+    def _motion_over(self) -> bool:
+        limit = self._owed      # None: the reply went out meanwhile (another thread keeps time too)
+        return limit is None or not self.arm.motion_active or self.world.time > limit
 
     # -- the protocol ---------------------------------------------------------------------------
 
-    def handle(self, command: np.ndarray, abort: Optional[Callable[[], bool]] = None) -> np.ndarray:
+    def handle(self, command: np.ndarray) -> np.ndarray:
         """Process one 8-value command and return the 38-value state after it.
 
-        ``abort`` is polled while a synchronous motion runs (e.g. "has the peer gone?")."""
+        A synchronous motion answers when it has ended: on the manual clock it simulates itself to
+        its end in this call; on the others this call keeps time until then."""
+        reply = self.begin(command)
+        while reply is None:
+            wait = self.keep_time()
+            reply = self.owed_reply()
+            if reply is None and wait:
+                time.sleep(wait)
+        return reply
+
+    def begin(self, command: np.ndarray) -> Optional[np.ndarray]:
+        """Process one command for a server that keeps time itself: the state frame that answers
+        it, or None when the answer waits for a synchronous motion (then owed_reply() gives it,
+        once keep_time() has run the motion to its end)."""
         command = np.asarray(command, dtype=np.float64)
         with self.lock:
             status, wait = self._process(command)
-        if wait is not None:
-            status = self._finish_synchronous(wait, abort)
+            if wait is None:
+                return self.state_frame(status)
+            self._owed = self.world.time + wait + SYNC_MARGIN
+            return None
+
+    def owed_reply(self) -> Optional[np.ndarray]:
+        """The state frame a synchronous motion owes, once it has ended (or overrun its time
+        limit, which stops it); None while it runs or when nothing is owed."""
+        if self._owed is None:
+            return None
         with self.lock:
-            return self.state_frame(status)
+            if not self._motion_over():
+                return None
+            self._owed = None
+            if self.arm.motion_active:
+                self._synchronous_failed("synchronous motion did not end in time")
+                return self.state_frame(False)
+            if not self.arm.failed:
+                return self.state_frame(True)   # completed, or broken by a stop condition (KUKA returns normally then)
+            self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
+            return self.state_frame(False)
+
+    def _synchronous_failed(self, reason: str) -> None:
+        self._owed = None
+        self.arm.stop()
+        self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
+        self.last_refusal = reason
 
     def _process(self, command: np.ndarray):
         code = command[0]
@@ -179,19 +233,6 @@ class Cabinet:
         self.last_refusal = str(refusal)
         if refusal.error is not None:
             self.settings.last_error = refusal.error
-        return False
-
-    def _finish_synchronous(self, duration: float, abort) -> bool:
-        if self.clock.wait_for(lambda: not self.arm.motion_active, duration + SYNC_MARGIN, abort):
-            if not self.arm.failed:
-                return True     # completed, or broken by a stop condition (KUKA returns normally then)
-            with self.lock:
-                self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
-            return False
-        with self.lock:
-            self.arm.stop()
-            self.settings.last_error = Error.SYNCHRONOUS_MOTION_ERROR
-            self.last_refusal = "synchronous motion did not end (peer gone or motion stuck)"
         return False
 
     def _motion_failed(self, message: str) -> None:

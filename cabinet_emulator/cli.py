@@ -7,7 +7,6 @@ import math
 import logging
 import signal
 import sys
-import threading
 from typing import List, Optional
 
 import numpy as np
@@ -144,26 +143,22 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):
         log.warning("listening on %s: any peer that reaches this port can move the robot%s", args.host,
                     "" if args.allow else " (no --allow list given)")
-    # The simulation thread and the server thread share the GIL; a short switch interval lets a
-    # command that has arrived take it within a fraction of a control tick (default: 5 ms).
-    sys.setswitchinterval(2e-4)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     try:
-        server.start()
+        server.bind()
     except OSError as error:
         log.error("cannot listen on %s:%d: %s", args.host, args.port, error)
         return 2
+    # One thread serves the socket and keeps the simulation's time (server.py); a signal ends it.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
     cabinet.start()
     role = f"connecting to {args.connect[0]}:{args.connect[1]}" if args.connect else \
         f"listening on {server.address[0]}:{server.address[1]}"
     log.info("ready: %s, %s, %s clock, %s frames", args.robot, role, args.clock,
              "float64" if args.double else "float32")
     print(f"iiwa-emulator ready ({role})", flush=True)
-    stop.wait()
+    server.serve_forever()
     log.info("shutting down")
-    server.stop()
     cabinet.close()
     return 0
 

@@ -1,12 +1,18 @@
 """The three clocks that decide when the arm ticks.
 
-* ``realtime``: a thread keeps simulated time on the wall clock (the daemon's default).
-* ``fast``: a thread ticks as fast as the CPU allows.
+* ``realtime``: simulated time follows the wall clock (the daemon's default).
+* ``fast``: ticks as fast as the CPU allows.
 * ``manual``: nothing ticks until the host calls ``advance(seconds)`` (tests, studies, learning),
   except that a synchronous motion simulates itself to its end, since its reply waits for it.
 
+No clock has a thread of its own. Whoever serves the cabinet calls ``run()`` whenever it has
+nothing else to do (the server between two commands, a caller waiting for a synchronous motion):
+the clock runs the ticks that are due and says how long the caller may wait before the next one.
+So the daemon is one thread that serves its socket between ticks, and a poll that arrives is
+answered by the thread that was waiting for it, without a hand-off between threads.
+
 Every tick happens under the cabinet's lock, the same one command handling takes, so a command
-never sees the arm half-way through a control cycle.
+(or a host's ``advance()``, from its own thread) never sees the arm half-way through a control cycle.
 """
 
 from __future__ import annotations
@@ -17,15 +23,25 @@ import threading
 import time
 from typing import Callable, Optional
 
-__all__ = ["Clock", "ManualClock", "ThreadedClock", "make_clock", "CLOCKS"]
+__all__ = ["Clock", "ManualClock", "RealtimeClock", "FastClock", "make_clock", "CLOCKS"]
 
 log = logging.getLogger("cabinet_emulator.clock")
 
 CLOCKS = ("realtime", "fast", "manual")
 
+#: The ticks a synchronous motion on the manual clock runs between looks at its peer.
+MANUAL_BATCH = 10
+#: The fast clock's batch of ticks between looks at the socket [s of wall clock]: a poll waits at
+#: most this (and one tick) for its answer, and a look costs ~2 µs, ~2 % of a batch.
+FAST_BATCH = 1e-4
+#: Real time more than this many ticks behind skips ahead rather than race to catch up.
+MAX_LAG = 200
+
 
 class Clock:
-    """Base: owns the tick function and the lock; subclasses decide when ticks happen."""
+    """Base: owns the tick function and the lock; subclasses decide when ticks happen.
+
+    ``tick`` is looked up anew for every batch of ticks (a test may replace it on the instance)."""
 
     name = "clock"
 
@@ -33,18 +49,26 @@ class Clock:
         self.tick = tick
         self.dt = dt
         self.lock = lock
+        self.ticks = 0
+        #: Called under the lock after each batch of ticks (the cabinet precomputes its state there).
+        self.after_ticks: Optional[Callable[[], None]] = None
 
     def start(self) -> None:
-        pass
+        """Simulated time starts (again) from now."""
 
-    def stop(self) -> None:
-        pass
-
-    def wait_for(self, done: Callable[[], bool], limit: float,
-                 abort: Optional[Callable[[], bool]] = None) -> bool:
-        """Block until ``done()`` (checked under the lock); False if ``limit`` simulated seconds
-        passed or ``abort()`` became true first."""
+    def run(self, waiting: Optional[Callable[[], bool]] = None) -> Optional[float]:
+        """Run the ticks that are due now; return how long [s] until more are due, None for "not
+        until a command or the host moves time on". ``waiting``, when a synchronous motion's reply
+        waits for simulated time, is true once that motion has ended."""
         raise NotImplementedError
+
+    def _batch(self, count: int) -> None:
+        with self.lock:
+            for _ in range(count):
+                self.tick()
+            self.ticks += count
+            if self.after_ticks is not None:
+                self.after_ticks()
 
 
 class ManualClock(Clock):
@@ -55,96 +79,78 @@ class ManualClock(Clock):
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"seconds must be finite and ≥ 0, got {seconds!r}")
         ticks = int(round(seconds / self.dt))
-        with self.lock:
-            for _ in range(ticks):
-                self.tick()
+        self._batch(ticks)
         return ticks
 
-    def wait_for(self, done, limit, abort=None) -> bool:
-        ticks_left = int(math.ceil(limit / self.dt))
-        while ticks_left > 0:
-            with self.lock:
-                # Check often enough to end a motion within one tick of its end.
-                for _ in range(min(ticks_left, 10)):
-                    if done():
-                        return True
-                    self.tick()
-                    ticks_left -= 1
-            if abort is not None and abort():
-                return False
+    def run(self, waiting=None):
+        if waiting is None:
+            return None
         with self.lock:
-            return done()
+            # Check before every tick: the reply goes out on the tick the motion ends.
+            for _ in range(MANUAL_BATCH):
+                if waiting():
+                    break
+                self.tick()
+                self.ticks += 1
+        return 0.0
 
 
-class ThreadedClock(Clock):
-    """A simulation thread; ``realtime`` paces it to the wall clock, otherwise it runs flat out."""
+class RealtimeClock(Clock):
+    """Ticks when the wall clock says they are due; between them the caller may wait."""
 
-    def __init__(self, tick, dt, lock, realtime: bool = True) -> None:
+    name = "realtime"
+
+    def __init__(self, tick, dt, lock) -> None:
         super().__init__(tick, dt, lock)
-        self.realtime = realtime
-        self.name = "realtime" if realtime else "fast"
-        self._running = threading.Event()
-        self._thread: Optional[threading.Thread] = None
-        self.ticks = 0
-        self.overruns = 0        # realtime: times the simulation fell behind and skipped ahead
-        #: Called under the lock after each batch of ticks (the cabinet precomputes its state there).
-        self.after_ticks = None
+        self.overruns = 0        # times the simulation fell behind and skipped ahead
+        self._origin: Optional[float] = None
+        self._done = 0           # ticks since the origin, counting skipped ones
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name=f"sim-{self.name}", daemon=True)
-        self._thread.start()
+        with self.lock:
+            self._origin, self._done = time.perf_counter(), 0
 
-    def stop(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-
-    def _run(self) -> None:
-        dt, lock, tick = self.dt, self.lock, self.tick
-        origin = time.perf_counter()
-        done_ticks = 0
-        while self._running.is_set():
-            if self.realtime:
-                due = int((time.perf_counter() - origin) / dt) - done_ticks
-                if due <= 0:
-                    time.sleep(dt * 0.5)
-                    continue
-                if due > 200:  # more than 0.2 s behind: skip ahead rather than race to catch up
+    def run(self, waiting=None):
+        with self.lock:     # callers in two threads (the server, an in-process peer) share the count
+            now = time.perf_counter()
+            if self._origin is None:
+                self._origin = now
+            due = int((now - self._origin) / self.dt) - self._done
+            if due > 0:
+                if due > MAX_LAG:
                     self.overruns += 1
-                    done_ticks += due - 1
+                    self._done += due - 1
                     due = 1
-            else:
-                due = 10
-            with lock:
-                for _ in range(due):
-                    tick()
-                if self.after_ticks is not None:
-                    self.after_ticks()
-            done_ticks += due
-            self.ticks += due
-            if not self.realtime:
-                time.sleep(0)  # let command handling take the lock between batches
+                self._batch(due)
+                self._done += due
+                now = time.perf_counter()
+            return max(0.0, self._origin + (self._done + 1) * self.dt - now)
 
-    def wait_for(self, done, limit, abort=None) -> bool:
-        start = self.ticks
-        while True:
-            with self.lock:
-                if done():
-                    return True
-            if abort is not None and abort():
-                return False
-            if (self.ticks - start) * self.dt > limit or not self._running.is_set():
-                return False
-            time.sleep(0.0005)
+
+class FastClock(Clock):
+    """Ticks flat out, in batches of about FAST_BATCH of wall clock."""
+
+    name = "fast"
+
+    def run(self, waiting=None):
+        clock, tick = time.perf_counter, self.tick
+        with self.lock:
+            end = clock() + FAST_BATCH
+            count = 0
+            while True:
+                tick()
+                count += 1
+                if clock() >= end:
+                    break
+            self.ticks += count
+        return 0.0
 
 
 def make_clock(name: str, tick, dt: float, lock) -> Clock:
     if name == "manual":
         return ManualClock(tick, dt, lock)
-    if name in ("realtime", "fast"):
-        return ThreadedClock(tick, dt, lock, realtime=(name == "realtime"))
+    if name == "realtime":
+        return RealtimeClock(tick, dt, lock)
+    if name == "fast":
+        return FastClock(tick, dt, lock)
     raise ValueError(f"clock must be one of {CLOCKS}, got {name!r}")

@@ -53,8 +53,8 @@ class Emulator:
         return self.server.address
 
     def start(self) -> "Emulator":
-        self.server.start()
         self.cabinet.start()
+        self.server.start()      # its thread serves the socket and keeps the clock's time
         return self
 
     def close(self) -> None:

@@ -4,35 +4,44 @@ The server never knows what a command means: it reads exactly one command frame,
 values to the cabinet, and sends back the state frame the cabinet returns. Like the real
 application it waits as long as it takes for the next command (there is no watchdog), and when the
 peer goes away it stops the arm and serves the next peer with fresh settings.
+
+It is one thread, an event loop that keeps the cabinet's time too: it waits on its sockets until
+the next control tick is due, runs the ticks, and waits again. A command that arrives is read and
+answered by the thread that was waiting for it, so a poll costs what a loopback echo costs plus
+the cabinet's few microseconds, with no hand-off between threads (on a VM, waking a thread on the
+other vCPU costs tens of microseconds each way). A synchronous motion's reply is sent when the ticks
+have run it to its end; meanwhile the loop reads no command (as the cabinet), but notices a peer
+that leaves and refuses any other that connects.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import select
 import socket
 import threading
+import time
 from typing import Iterable, Optional, Tuple
 
-from libiiwa.errors import LinkError
-from libiiwa.link import CallLink, PeerFilter, listening_socket, read_exactly
+from libiiwa.link import CallLink, PeerFilter, listening_socket
 from libiiwa.protocol import Codec
 
 __all__ = ["CabinetServer"]
 
 log = logging.getLogger("cabinet_emulator.server")
 
+#: The connect role gives up a dial after this long [s] and tries again.
+DIAL_TIMEOUT = 2.0
+
 
 def _peer_gone(sock: socket.socket) -> bool:
-    """True once the peer has closed its end (checked without consuming any command bytes)."""
+    """True once the peer has closed its end (checked without consuming any command bytes or waiting)."""
     try:
-        readable, _, _ = select.select([sock], [], [], 0)
-        if not readable:
-            return False
         return sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
     except (BlockingIOError, InterruptedError):
         return False
-    except (OSError, ValueError):   # ValueError: the socket was closed here (stop()), fd −1
+    except (OSError, ValueError):   # ValueError: the socket was closed here, fd −1
         return True
 
 
@@ -57,6 +66,9 @@ class CabinetServer:
     peer at a time; a second peer that connects meanwhile is closed at once. Connect role
     (``connect=(host, port)``): dial a listening workstation like the real cabinet does, retrying
     until it is there and again after it goes away.
+
+    ``start()`` runs the loop in a thread of its own (an in-process emulator), ``serve_forever()``
+    in the calling one (the daemon) until ``stop()``, which any thread or a signal handler may call.
     """
 
     def __init__(self, cabinet, codec: Codec, host: str = "127.0.0.1", port: int = 12225,
@@ -69,14 +81,25 @@ class CabinetServer:
         self.peers = PeerFilter(allowed_peers)
         self.retry_interval = retry_interval
         self._listener: Optional[socket.socket] = None
-        self._peer: Optional[socket.socket] = None
-        self._peer_lock = threading.Lock()
-        self._peer_free = threading.Condition(self._peer_lock)   # notified when the peer is dropped
-        self._running = threading.Event()
-        self._stopping = threading.Event()   # wakes the connect role's retry wait on stop()
+        #: The peer being served: its socket, an in-process peer, or None.
+        self._peer = None
+        self._peer_lock = threading.Lock()   # the loop and an in-process peer's thread claim the slot
+        self._stopping = threading.Event()
+        self._wake_up: Optional[Tuple[socket.socket, socket.socket]] = None   # stop() writes to [1]
         self._thread: Optional[threading.Thread] = None
+        self._serving = threading.Event()    # the loop runs (in _thread or a serve_forever caller)
         self.sessions = 0          # peers served so far
         self.frames = 0            # command frames answered
+        # The socket peer's session (touched by the loop thread only):
+        self._address = None
+        self._received = b""       # the part of a command frame read so far
+        self._unsent = b""         # the part of a reply the socket did not take yet
+        self._owed = False         # a synchronous motion's reply is owed
+        self._held = False         # owed, with bytes waiting: do not select on the peer until answered
+        # The connect role's dial:
+        self._dialing: Optional[socket.socket] = None
+        self._dial_deadline = 0.0
+        self._redial_at = 0.0
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -84,6 +107,7 @@ class CabinetServer:
         """Listen role: bind now (so the port is known before serving); returns the address."""
         if self.connect_to is None and self._listener is None:
             listener = listening_socket(self.host, self.port, backlog=4)
+            listener.setblocking(False)
             self._listener = listener
             self.port = listener.getsockname()[1]
             log.info("cabinet emulator listening on %s:%d", self.host, self.port)
@@ -93,60 +117,158 @@ class CabinetServer:
     def address(self) -> Tuple[str, int]:
         return self.host, self.port
 
-    def start(self) -> None:
+    def _prepare(self) -> None:
         self.bind()
-        self._running.set()
-        target = self._connect_loop if self.connect_to else self._accept_loop
-        self._thread = threading.Thread(target=target, name="cabinet-server", daemon=True)
+        if self._wake_up is None:
+            self._wake_up = socket.socketpair()
+            for end in self._wake_up:
+                end.setblocking(False)
+        self._serving.set()
+
+    def start(self) -> None:
+        """Serve in a thread of its own."""
+        self._prepare()
+        self._thread = threading.Thread(target=self._loop, name="cabinet-server", daemon=True)
         self._thread.start()
 
     def serve_forever(self) -> None:
-        self.start()
-        while self._running.is_set() and self._thread.is_alive():
-            self._thread.join(0.2)
+        """Serve in the calling thread until stop()."""
+        self._prepare()
+        self._loop()
 
     def stop(self) -> None:
-        self._running.clear()
         self._stopping.set()
-        if self._listener is not None:
+        if self._serving.is_set():
             try:
-                self._listener.shutdown(socket.SHUT_RDWR)
+                self._wake_up[1].send(b"\0")
             except OSError:
-                pass
+                pass      # the loop is already winding up, or its wake-up buffer is full anyway
+            thread = self._thread
+            if thread is not None and thread is not threading.current_thread():
+                thread.join(timeout=5.0)
+            # Called in the loop's own thread (a signal handler of serve_forever): it ends itself.
+        else:
+            self._close_all()
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        try:
+            while not self._stopping.is_set():
+                wait = self.cabinet.keep_time()
+                if self._owed:
+                    reply = self.cabinet.owed_reply()
+                    if reply is not None:
+                        self._owed = self._held = False
+                        self._answer(reply)
+                readers, writers = [self._wake_up[0]], []
+                if self._listener is not None:
+                    readers.append(self._listener)
+                peer = self._peer
+                if isinstance(peer, socket.socket):
+                    if self._unsent:
+                        writers.append(peer)
+                    elif not self._held:
+                        readers.append(peer)
+                wait = self._dial(wait)
+                if self._dialing is not None:
+                    writers.append(self._dialing)
+                try:
+                    readable, writable, _ = select.select(readers, writers, [], wait)
+                except (OSError, ValueError) as error:   # a socket closed under it: look again
+                    log.debug("select: %s", error)
+                    continue
+                if self._stopping.is_set():
+                    break
+                if peer in writable:
+                    self._flush()
+                elif peer in readable:
+                    self._read(peer)
+                if self._dialing is not None and self._dialing in writable:
+                    self._dialed()
+                if self._listener in readable:
+                    self._accept()
+                if self._wake_up[0] in readable:
+                    try:
+                        self._wake_up[0].recv(64)
+                    except OSError:
+                        pass
+        finally:
+            self._close_all()
+            self._serving.clear()
+
+    def _close_all(self) -> None:
+        if self._listener is not None:
             self._listener.close()
-        self._drop_peer()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
+        if self._dialing is not None:
+            self._dialing.close()
+            self._dialing = None
+        if isinstance(self._peer, socket.socket):
+            self._end_session("the emulator stopped serving")
+        else:
+            self._drop_peer()      # an in-process peer's link closes
+        if self._wake_up is not None:
+            for end in self._wake_up:
+                end.close()
 
     # -- roles ----------------------------------------------------------------------------------
 
-    def _accept_loop(self) -> None:
-        while self._running.is_set():
-            try:
-                sock, address = self._listener.accept()
-            except OSError:
-                break   # the listener was closed by stop()
-            if not self.peers.allows(address[0]):
-                log.warning("refused %s: not on the allow-list", address[0])
-                sock.close()
-                continue
-            if not self._claim(sock):
-                log.warning("refused %s:%d: a peer is already being served", *address[:2])
-                sock.close()
-                continue
-            threading.Thread(target=self._serve, args=(sock, address), name="cabinet-peer", daemon=True).start()
+    def _accept(self) -> None:
+        try:
+            sock, address = self._listener.accept()
+        except OSError:            # gone from the queue meanwhile, or the listener was closed
+            return
+        if not self.peers.allows(address[0]):
+            log.warning("refused %s: not on the allow-list", address[0])
+            sock.close()
+            return
+        # A peer that has closed its end is not being served any more: a workstation that
+        # reconnects at once is served, not refused.
+        if isinstance(self._peer, socket.socket) and _peer_gone(self._peer):
+            self._end_session("peer closed the connection")
+        if not self._claim(sock):
+            log.warning("refused %s:%d: a peer is already being served", *address[:2])
+            sock.close()
+            return
+        self._begin_session(sock, address)
 
-    def _connect_loop(self) -> None:
-        host, port = self.connect_to
-        while self._running.is_set():
+    def _dial(self, wait: Optional[float]) -> Optional[float]:
+        """Connect role: start a dial when one is due; returns ``wait`` shortened to the dial's next event."""
+        if self.connect_to is None or self._peer is not None:
+            return wait
+        now = time.monotonic()
+        if self._dialing is None and now >= self._redial_at:
+            host, port = self.connect_to
             try:
-                sock = socket.create_connection((host, port), timeout=2.0)
-            except OSError:
-                self._stopping.wait(self.retry_interval)
-                continue
-            sock.settimeout(None)
-            log.info("connected to the workstation at %s:%d", host, port)
-            self._serve(sock, (host, port))
+                family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+                sock = socket.socket(family, kind, proto)
+            except OSError as error:
+                log.debug("cannot dial %s:%d: %s", host, port, error)
+                self._redial_at = now + self.retry_interval
+            else:
+                sock.setblocking(False)
+                result = sock.connect_ex(address)
+                if result in (0, errno.EINPROGRESS, errno.EWOULDBLOCK, errno.EALREADY):
+                    self._dialing, self._dial_deadline = sock, now + DIAL_TIMEOUT
+                else:
+                    sock.close()
+                    self._redial_at = now + self.retry_interval
+        if self._dialing is not None and now >= self._dial_deadline:
+            self._dialing.close()
+            self._dialing, self._redial_at = None, now     # as a blocking dial's timeout: at once
+        due = self._dial_deadline if self._dialing is not None else self._redial_at
+        left = max(0.0, due - now)
+        return left if wait is None else min(wait, left)
+
+    def _dialed(self) -> None:
+        sock, self._dialing = self._dialing, None
+        error = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if error or not self._claim(sock):
+            sock.close()
+            self._redial_at = time.monotonic() + self.retry_interval
+            return
+        log.info("connected to the workstation at %s:%d", *self.connect_to)
+        self._begin_session(sock, self.connect_to)
 
     # -- a peer in this process ----------------------------------------------------------------
 
@@ -176,52 +298,87 @@ class CabinetServer:
 
     # -- one peer -------------------------------------------------------------------------------
 
-    def _claim(self, sock: socket.socket, wind_up: float = 2.0) -> bool:
-        """Make ``sock`` the served peer unless another one is being served.
-
-        A peer that has already closed its end is not being served any more, only wound up (the
-        arm is being stopped): a workstation that reconnects at once waits for that instead of
-        being refused.
-        """
-        with self._peer_free:
-            if isinstance(self._peer, socket.socket) and _peer_gone(self._peer):
-                self._peer_free.wait_for(lambda: self._peer is None, timeout=wind_up)
+    def _claim(self, peer) -> bool:
+        """Make ``peer`` the served peer unless another one is being served."""
+        with self._peer_lock:
             if self._peer is not None:
                 return False
-            self._peer = sock
+            self._peer = peer
             return True
 
-    def _serve(self, sock: socket.socket, address) -> None:
-        # The accept loop claims its peer before starting this thread, so peers are served in
-        # the order they connected; the connect role claims here.
-        if self._peer is not sock and not self._claim(sock):
-            sock.close()
-            return
+    def _begin_session(self, sock: socket.socket, address) -> None:
         self.sessions += 1
         self.cabinet.new_session()
-        log.info("serving %s:%d", *address[:2])
-        size = self.codec.command_size
-        reason = "peer closed the connection"
+        self._address = address
+        self._received, self._unsent, self._owed, self._held = b"", b"", False, False
         try:
-            # Inside the try: stop() may close the socket before this thread first runs.
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            def gone():
-                return _peer_gone(sock)
-            while self._running.is_set():
-                command = self.codec.decode_command(read_exactly(sock, size))
-                state = self.cabinet.handle(command, abort=gone)
-                sock.sendall(self.codec.encode_state(state))
-                self.frames += 1
-        except LinkError as error:
-            reason = str(error)
+            sock.setblocking(False)
         except OSError as error:
-            reason = f"connection failed: {error}"
-        finally:
-            self.cabinet.peer_lost()
-            self._drop_peer(sock)
+            self._end_session(f"connection failed: {error}")
+            return
+        log.info("serving %s:%d", *address[:2])
+
+    def _read(self, sock: socket.socket) -> None:
+        if self._owed:
+            # A synchronous motion runs: read nothing (the cabinet does not), only notice a peer
+            # that leaves; bytes that wait are read after the reply.
+            if _peer_gone(sock):
+                self._end_session("peer closed the connection")
+            else:
+                self._held = True
+            return
+        size = self.codec.command_size
+        try:
+            chunk = sock.recv(size - len(self._received))
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as error:
+            self._end_session(f"connection failed: {error}")
+            return
+        if not chunk:
+            where = f"mid-frame, after {len(self._received)} of {size} bytes" if self._received else "between frames"
+            self._end_session(f"peer closed the connection {where}")
+            return
+        frame = self._received + chunk if self._received else chunk
+        if len(frame) < size:
+            self._received = frame
+            return
+        self._received = b""
+        state = self.cabinet.begin(self.codec.decode_command(frame))
+        if state is None:
+            self._owed = True        # the cabinet answers when the motion has ended
+        else:
+            self._answer(state)
+
+    def _answer(self, state) -> None:
+        self._unsent = self.codec.encode_state(state)
+        self.frames += 1
+        self._flush()
+
+    def _flush(self) -> None:
+        """Send what is left of the reply; a peer that does not read its replies gets no more
+        (nor is any more of its commands read) until it does, so no buffer grows."""
+        try:
+            sent = self._peer.send(self._unsent)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as error:
+            self._end_session(f"connection failed: {error}")
+            return
+        self._unsent = self._unsent[sent:]
+
+    def _end_session(self, reason: str) -> None:
+        sock, address = self._peer, self._address
+        self._received, self._unsent, self._owed, self._held = b"", b"", False, False
+        self.cabinet.peer_lost()
+        self._drop_peer(sock)
+        if self.connect_to is not None:
+            self._redial_at = time.monotonic()      # the workstation may be back at once
+        if address is not None:
             log.info("session with %s:%d ended: %s", address[0], address[1], reason)
 
-    def _drop_peer(self, sock: Optional[socket.socket] = None) -> None:
+    def _drop_peer(self, sock=None) -> None:
         with self._peer_lock:
             peer = self._peer
             if peer is None or (sock is not None and peer is not sock):
@@ -229,7 +386,6 @@ class CabinetServer:
                     sock.close()
                 return
             self._peer = None
-            self._peer_free.notify_all()
         try:
             peer.shutdown(socket.SHUT_RDWR)
         except OSError:

@@ -344,8 +344,8 @@ def test_a_peer_vanishing_mid_synchronous_motion_stops_the_arm_and_the_next_is_s
 
 
 def test_closing_the_emulator_during_a_synchronous_motion_ends_its_server_thread_cleanly():
-    """stop() closes the peer's socket while the server thread waits for the motion and polls
-    whether the peer has gone: a closed socket (fd −1) is a gone peer, not an exception."""
+    """stop() wakes the server's loop while it runs the motion that owes its peer a reply: the
+    loop ends the session (the arm stops) and its thread ends, without an exception."""
     failures = []
     previous, threading.excepthook = threading.excepthook, failures.append
     try:
@@ -356,11 +356,12 @@ def test_closing_the_emulator_during_a_synchronous_motion_ends_its_server_thread
             assert raw_exchange(raw, Command.SET_EXECUTION_TYPE, ExecutionType.SYNCHRONOUS)[0] == 1.0
             raw.sendall(struct.pack("!8f", Command.JOINT_POSITION, *(start + [1.5, 0, 0, 0, 0, 0, 0])))
             assert wait_until(lambda: emulator.arm.motion_active, 5.0)
-            serving = [t for t in threading.enumerate() if t.name == "cabinet-peer"]
+            serving = [t for t in threading.enumerate() if t.name == "cabinet-server"]
+            assert len(serving) == 1          # one thread serves the socket and keeps the time
             emulator.close()
-            for thread in serving:
-                thread.join(5.0)
-                assert not thread.is_alive()
+            serving[0].join(5.0)
+            assert not serving[0].is_alive()
+            assert emulator.cabinet.settings.last_error == Error.SYNCHRONOUS_MOTION_ERROR
         finally:
             raw.close()
     finally:
