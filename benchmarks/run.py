@@ -82,13 +82,7 @@ class EchoFloor:
         self._client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
     def round_trips(self, count: int) -> list:
-        request, times = bytes(self.command_size), []
-        for _ in range(count):
-            start = time.perf_counter()
-            self._client.sendall(request)
-            read_exactly(self._client, self.state_size)
-            times.append(time.perf_counter() - start)
-        return times
+        return raw_round_trips(self._client, count, self.command_size, self.state_size)
 
     def close(self) -> None:
         self._client.close()
@@ -110,33 +104,53 @@ def placements():
         ([("separate cores", cpus[0], cpus[1])] if len(cpus) > 1 else []) + one
 
 
+def raw_round_trips(sock: socket.socket, count: int, command_size: int = 32, state_size: int = 152) -> list:
+    """``count`` round trips of an all-zero frame (a poll, command 0) on a bare socket."""
+    request, times = bytes(command_size), []
+    for _ in range(count):
+        start = time.perf_counter()
+        sock.sendall(request)
+        read_exactly(sock, state_size)
+        times.append(time.perf_counter() - start)
+    return times
+
+
 def bench_poll(count: int, client_cpu=None, peer_cpu=None, block: int = 500):
     """Polls and floor round trips in alternating blocks, so both see the same machine (a shared
-    VM's speed drifts by tens of percent within a minute). A CPU of None pins nothing."""
+    VM's speed drifts by tens of percent within a minute). A CPU of None pins nothing.
+
+    Each round: a block of LibIiwa polls, a block of bare polls (the same frame from a bare
+    socket: the daemon's share without the client library's), a block of echo round trips. The
+    daemon serves one peer at a time, so the two kinds of poll take turns on fresh connections."""
     affinity = os.sched_getaffinity(0)
     if client_cpu is not None:
         os.sched_setaffinity(0, {client_cpu})
     peers = None if peer_cpu is None else {peer_cpu}
     floor = EchoFloor(cpus=peers)
-    times, floor_times, polling = [], [], 0.0
+    times, raw_times, floor_times, polling = [], [], [], 0.0
+    warm = 50
     try:
         with daemon("--clock", "realtime", cpus=peers) as (_, host, port, _ready):
-            with LibIiwa.connect(host, port, timeout=5) as iiwa:
-                for _ in range(200):
-                    iiwa.state()
-                floor.round_trips(200)
-                while len(times) < count:
+            floor.round_trips(200)
+            while len(times) < count:
+                with LibIiwa.connect(host, port, timeout=5) as iiwa:
+                    for _ in range(warm):
+                        iiwa.state()
                     begin = time.perf_counter()
                     for _ in range(block):
                         start = time.perf_counter()
                         iiwa.state()
                         times.append(time.perf_counter() - start)
                     polling += time.perf_counter() - begin
-                    floor_times += floor.round_trips(block)
+                with socket.create_connection((host, port), timeout=5) as raw:
+                    raw.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    raw.settimeout(None)
+                    raw_times += raw_round_trips(raw, warm + block)[warm:]
+                floor_times += floor.round_trips(block)
     finally:
         floor.close()
         os.sched_setaffinity(0, affinity)
-    return percentiles(times), len(times) / polling, percentiles(floor_times)
+    return percentiles(times), len(times) / polling, percentiles(floor_times), percentiles(raw_times)
 
 
 def bench_servo(seconds: float):
@@ -228,7 +242,7 @@ def main() -> None:
     polls = 3000 if args.quick else 20000
     rows = []
     for place, client_cpu, peer_cpu in (placements() if "poll" in parts else ()):
-        poll, rate, floor = bench_poll(polls, client_cpu, peer_cpu)
+        poll, rate, floor, bare = bench_poll(polls, client_cpu, peer_cpu)
         # The targets are for a client and a daemon as a user runs them (default placement) and
         # for the daemon on a core of its own; all on one core the client, the daemon and the
         # echo take turns on one vCPU (reported, not a target).
@@ -239,6 +253,9 @@ def main() -> None:
         rows.append((f"{where} p99", f"{poll['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs",
                      "" if shared else "target ≤ 250 µs"))
         rows.append((f"{where} max", f"{poll['max']:.0f} µs", f"echo floor max {floor['max']:.0f} µs", ""))
+        rows.append((f"{where}, bare socket p50", f"{bare['p50']:.0f} µs", f"echo floor p50 {floor['p50']:.0f} µs",
+                     f"{bare['p50'] / floor['p50']:.2f}× floor (the daemon's share)"))
+        rows.append((f"{where}, bare socket p99", f"{bare['p99']:.0f} µs", f"echo floor p99 {floor['p99']:.0f} µs", ""))
         rows.append((f"{where}, polls/s", f"{rate:.0f}", f"echo {1e6 / floor['p50']:.0f} (from p50)", ""))
     if "servo" in parts:
         servo_rate, late = bench_servo(2.0 if args.quick else 10.0)

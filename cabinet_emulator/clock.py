@@ -36,6 +36,9 @@ MANUAL_BATCH = 10
 FAST_BATCH = 1e-4
 #: Real time more than this many ticks behind skips ahead rather than race to catch up.
 MAX_LAG = 200
+#: Real time behind catches up this many ticks at a time, looking at the socket in between: a
+#: command that arrives meanwhile waits for a few ticks, not for the whole lag.
+CATCH_UP_BATCH = 4
 
 
 class Clock:
@@ -111,6 +114,11 @@ class RealtimeClock(Clock):
             self._origin, self._done = time.perf_counter(), 0
 
     def run(self, waiting=None):
+        now, origin = time.perf_counter(), self._origin
+        if origin is not None:     # mostly no tick is due yet: say when, without the lock
+            left = origin + (self._done + 1) * self.dt - now
+            if left > 0:
+                return left
         with self.lock:     # callers in two threads (the server, an in-process peer) share the count
             now = time.perf_counter()
             if self._origin is None:
@@ -121,8 +129,17 @@ class RealtimeClock(Clock):
                     self.overruns += 1
                     self._done += due - 1
                     due = 1
-                self._batch(due)
-                self._done += due
+                behind = due > CATCH_UP_BATCH
+                count = CATCH_UP_BATCH if behind else due
+                for _ in range(count):
+                    self.tick()
+                self.ticks += count
+                self._done += count
+                # The state is computed for the polls to come only once time has caught up.
+                if not behind and self.after_ticks is not None:
+                    self.after_ticks()
+                if behind:
+                    return 0.0
                 now = time.perf_counter()
             return max(0.0, self._origin + (self._done + 1) * self.dt - now)
 

@@ -97,6 +97,8 @@ class CabinetServer:
         self._owed = False         # a synchronous motion's reply is owed
         self._held = False         # owed, with bytes waiting: do not select on the peer until answered
         # The connect role's dial:
+        self._readers: list = []       # what the loop selects on (see _rewatch)
+        self._writers: list = []
         self._dialing: Optional[socket.socket] = None
         self._dial_deadline = 0.0
         self._redial_at = 0.0
@@ -153,49 +155,62 @@ class CabinetServer:
     # -- the loop -------------------------------------------------------------------------------
 
     def _loop(self) -> None:
+        keep_time, wake_up, select_ = self.cabinet.keep_time, self._wake_up[0], select.select
+        self._rewatch()
         try:
             while not self._stopping.is_set():
-                wait = self.cabinet.keep_time()
+                wait = keep_time()
                 if self._owed:
                     reply = self.cabinet.owed_reply()
                     if reply is not None:
                         self._owed = self._held = False
+                        self._rewatch()
                         self._answer(reply)
-                readers, writers = [self._wake_up[0]], []
-                if self._listener is not None:
-                    readers.append(self._listener)
+                if self.connect_to is not None:
+                    wait = self._dial(wait)
                 peer = self._peer
-                if isinstance(peer, socket.socket):
-                    if self._unsent:
-                        writers.append(peer)
-                    elif not self._held:
-                        readers.append(peer)
-                wait = self._dial(wait)
-                if self._dialing is not None:
-                    writers.append(self._dialing)
                 try:
-                    readable, writable, _ = select.select(readers, writers, [], wait)
+                    readable, writable, _ = select_(self._readers, self._writers, (), wait)
                 except (OSError, ValueError) as error:   # a socket closed under it: look again
                     log.debug("select: %s", error)
+                    self._rewatch()
                     continue
-                if self._stopping.is_set():
-                    break
-                if peer in writable:
-                    self._flush()
-                elif peer in readable:
-                    self._read(peer)
-                if self._dialing is not None and self._dialing in writable:
-                    self._dialed()
-                if self._listener in readable:
-                    self._accept()
-                if self._wake_up[0] in readable:
-                    try:
-                        self._wake_up[0].recv(64)
-                    except OSError:
-                        pass
+                for sock in readable:          # the peer first: it may have left
+                    if sock is peer and peer is self._peer:
+                        self._read(peer)
+                    elif sock is self._listener:
+                        self._accept()
+                    elif sock is wake_up:
+                        try:
+                            wake_up.recv(64)
+                        except OSError:
+                            pass
+                for sock in writable:
+                    if sock is peer and peer is self._peer:
+                        self._flush()
+                    elif sock is self._dialing:
+                        self._dialed()
         finally:
             self._close_all()
             self._serving.clear()
+
+    def _rewatch(self) -> None:
+        """The sockets the loop waits on, after a change of what it waits for. While a reply is
+        owed its peer is watched only to notice it leaving; while bytes of a reply wait to go out,
+        only for room to send them."""
+        readers, writers = [], []
+        peer = self._peer
+        if isinstance(peer, socket.socket):
+            if self._unsent:
+                writers.append(peer)
+            elif not self._held:
+                readers.append(peer)
+        readers.append(self._wake_up[0])
+        if self._listener is not None:
+            readers.append(self._listener)
+        if self._dialing is not None:
+            writers.append(self._dialing)
+        self._readers, self._writers = readers, writers
 
     def _close_all(self) -> None:
         if self._listener is not None:
@@ -250,18 +265,21 @@ class CabinetServer:
                 result = sock.connect_ex(address)
                 if result in (0, errno.EINPROGRESS, errno.EWOULDBLOCK, errno.EALREADY):
                     self._dialing, self._dial_deadline = sock, now + DIAL_TIMEOUT
+                    self._rewatch()
                 else:
                     sock.close()
                     self._redial_at = now + self.retry_interval
         if self._dialing is not None and now >= self._dial_deadline:
             self._dialing.close()
             self._dialing, self._redial_at = None, now     # as a blocking dial's timeout: at once
+            self._rewatch()
         due = self._dial_deadline if self._dialing is not None else self._redial_at
         left = max(0.0, due - now)
         return left if wait is None else min(wait, left)
 
     def _dialed(self) -> None:
         sock, self._dialing = self._dialing, None
+        self._rewatch()
         error = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
         if error or not self._claim(sock):
             sock.close()
@@ -317,6 +335,7 @@ class CabinetServer:
         except OSError as error:
             self._end_session(f"connection failed: {error}")
             return
+        self._rewatch()
         log.info("serving %s:%d", *address[:2])
 
     def _read(self, sock: socket.socket) -> None:
@@ -327,6 +346,7 @@ class CabinetServer:
                 self._end_session("peer closed the connection")
             else:
                 self._held = True
+                self._rewatch()
             return
         size = self.codec.command_size
         try:
@@ -352,13 +372,23 @@ class CabinetServer:
             self._answer(state)
 
     def _answer(self, state) -> None:
-        self._unsent = self.codec.encode_state(state)
+        reply = self.codec.encode_state(state)
         self.frames += 1
-        self._flush()
+        try:
+            sent = self._peer.send(reply)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as error:
+            self._end_session(f"connection failed: {error}")
+            return
+        if sent < len(reply):
+            # A peer that does not read its replies gets no more (nor is any more of its
+            # commands read) until it does, so no buffer grows.
+            self._unsent = reply[sent:]
+            self._rewatch()
 
     def _flush(self) -> None:
-        """Send what is left of the reply; a peer that does not read its replies gets no more
-        (nor is any more of its commands read) until it does, so no buffer grows."""
+        """Send what is left of a reply."""
         try:
             sent = self._peer.send(self._unsent)
         except (BlockingIOError, InterruptedError):
@@ -367,12 +397,15 @@ class CabinetServer:
             self._end_session(f"connection failed: {error}")
             return
         self._unsent = self._unsent[sent:]
+        if not self._unsent:
+            self._rewatch()
 
     def _end_session(self, reason: str) -> None:
         sock, address = self._peer, self._address
         self._received, self._unsent, self._owed, self._held = b"", b"", False, False
         self.cabinet.peer_lost()
         self._drop_peer(sock)
+        self._rewatch()
         if self.connect_to is not None:
             self._redial_at = time.monotonic()      # the workstation may be back at once
         if address is not None:
