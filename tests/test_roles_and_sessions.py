@@ -407,3 +407,72 @@ def test_the_port_is_free_for_the_next_peer_at_once(leave):
             iiwa.shutdown()
         assert emulator.server.sessions == 80
         assert max(waits) < SERVED_WITHIN
+
+
+# -- one thread serves and keeps time -------------------------------------------------------------
+
+@pytest.mark.parametrize("clock", ["manual", "realtime", "fast"])
+def test_one_thread_serves_the_socket_and_keeps_the_time(clock):
+    """No hand-off between threads on a poll: the emulator starts exactly one thread, whatever
+    the clock, and it answers peers and runs the ticks."""
+    before = set(threading.enumerate())
+    with Emulator(clock=clock) as emulator:
+        started = set(threading.enumerate()) - before
+        assert [t.name for t in started] == ["cabinet-server"]
+        iiwa = emulator.client(timeout=5.0)
+        begin = iiwa.state().joint_position
+        assert iiwa.command_joint_position(begin + [0.2, 0, 0, 0, 0, 0, 0])
+        if clock == "manual":
+            emulator.advance(2.0)
+        else:
+            assert wait_until(lambda: not iiwa.state().has_active_motion, 20.0)
+        assert np.allclose(iiwa.state().joint_position, begin + [0.2, 0, 0, 0, 0, 0, 0], atol=1e-4)
+        assert set(threading.enumerate()) - before == started
+
+
+def test_a_second_peer_is_refused_while_a_synchronous_motion_runs():
+    """The loop reads no command while a synchronous motion owes its reply, but it still refuses
+    a second peer at once, not when the motion has ended."""
+    with Emulator(clock="realtime") as emulator:
+        with socket.create_connection(emulator.address, timeout=5.0) as first:
+            start = np.array(raw_exchange(first)[1:8])
+            assert raw_exchange(first, Command.SET_EXECUTION_TYPE, ExecutionType.SYNCHRONOUS)[0] == 1.0
+            target = start + [1.5, 0, 0, 0, 0, 0, 0]          # ~1.5 s of motion
+            first.sendall(struct.pack("!8f", Command.JOINT_POSITION, *target))
+            assert wait_until(lambda: emulator.arm.motion_active, 5.0)
+            with socket.create_connection(emulator.address, timeout=5.0) as second:
+                assert second.recv(1) == b""                  # closed without an answer
+            assert emulator.arm.motion_active                 # refused while the motion still ran
+            reply = b""
+            while len(reply) < 152:                           # the first peer's reply: at the end
+                chunk = first.recv(152 - len(reply))
+                assert chunk
+                reply += chunk
+            state = struct.unpack("!38f", reply)
+            assert state[0] == 1.0 and state[37] == 0.0       # accepted, no motion active any more
+            assert np.allclose(state[1:8], target, atol=1e-3)
+        assert emulator.server.sessions == 1
+
+
+def test_a_peer_that_reads_no_replies_stops_neither_the_clock_nor_the_next_peer():
+    """Commands sent without reading a reply fill the socket's buffers: the loop then waits to
+    send and reads no more of that peer, but time goes on, and once it leaves the next is served."""
+    with Emulator(clock="fast") as emulator:
+        flood = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        flood.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)   # before connecting, to count
+        flood.connect(emulator.address)
+        flood.setblocking(False)
+        commands = bytes(32) * 64                             # polls
+        deadline = time.monotonic() + 30.0
+        while not emulator.server._unsent:                    # until a reply waits for room
+            assert time.monotonic() < deadline, "the emulator never had to wait to send a reply"
+            try:
+                flood.send(commands)
+            except BlockingIOError:
+                time.sleep(0.01)
+        now = emulator.world.time
+        assert wait_until(lambda: emulator.world.time > now + 0.1, 20.0)   # simulated time goes on
+        flood.close()
+        iiwa = served_client(emulator)
+        assert iiwa.state().last_error == Error.NO_ERROR
+        assert emulator.server.sessions == 2
