@@ -476,3 +476,16 @@ def test_a_peer_that_reads_no_replies_stops_neither_the_clock_nor_the_next_peer(
         iiwa = served_client(emulator)
         assert iiwa.state().last_error == Error.NO_ERROR
         assert emulator.server.sessions == 2
+
+
+def test_an_inline_peer_on_a_running_clock_waits_for_its_synchronous_motion():
+    """In-process peers are for the manual clock, but on a running one a synchronous motion's
+    reply still comes when the motion has ended (the caller keeps time with the server)."""
+    with Emulator(clock="fast") as emulator:
+        iiwa = emulator.client(inline=True)
+        start = iiwa.state().joint_position
+        assert iiwa.set_execution_type(ExecutionType.SYNCHRONOUS)
+        assert iiwa.command_joint_position(start + [0.3, 0, 0, 0, 0, 0, 0])
+        state = iiwa.state()
+        assert not state.has_active_motion
+        assert np.allclose(state.joint_position, start + [0.3, 0, 0, 0, 0, 0, 0], atol=1e-3)
