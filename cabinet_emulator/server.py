@@ -33,6 +33,9 @@ log = logging.getLogger("cabinet_emulator.server")
 
 #: The connect role gives up a dial after this long [s] and tries again.
 DIAL_TIMEOUT = 2.0
+#: Command frames read at once: a peer that sends frames back to back gets them answered back to
+#: back, not one per batch of ticks.
+READ_AHEAD = 16
 
 
 def _peer_gone(sock: socket.socket) -> bool:
@@ -92,7 +95,7 @@ class CabinetServer:
         self.frames = 0            # command frames answered
         # The socket peer's session (touched by the loop thread only):
         self._address = None
-        self._received = b""       # the part of a command frame read so far
+        self._received = b""       # command bytes read but not answered yet (see _serve_received)
         self._unsent = b""         # the part of a reply the socket did not take yet
         self._owed = False         # a synchronous motion's reply is owed
         self._held = False         # owed, with bytes waiting: do not select on the peer until answered
@@ -166,6 +169,7 @@ class CabinetServer:
                         self._owed = self._held = False
                         self._rewatch()
                         self._answer(reply)
+                        self._serve_received()     # commands that came during the motion
                 if self.connect_to is not None:
                     wait = self._dial(wait)
                 peer = self._peer
@@ -350,7 +354,7 @@ class CabinetServer:
             return
         size = self.codec.command_size
         try:
-            chunk = sock.recv(size - len(self._received))
+            chunk = sock.recv(READ_AHEAD * size)
         except (BlockingIOError, InterruptedError):
             return
         except OSError as error:
@@ -360,16 +364,25 @@ class CabinetServer:
             where = f"mid-frame, after {len(self._received)} of {size} bytes" if self._received else "between frames"
             self._end_session(f"peer closed the connection {where}")
             return
-        frame = self._received + chunk if self._received else chunk
-        if len(frame) < size:
-            self._received = frame
-            return
-        self._received = b""
-        state = self.cabinet.begin(self.codec.decode_command(frame))
-        if state is None:
-            self._owed = True        # the cabinet answers when the motion has ended
-        else:
-            self._answer(state)
+        self._received = self._received + chunk if self._received else chunk
+        self._serve_received()
+
+    def _serve_received(self) -> None:
+        """Answer the whole command frames read so far, in order, until one owes its reply to a
+        synchronous motion or a reply cannot be sent whole (the rest waits for that)."""
+        size = self.codec.command_size
+        while len(self._received) >= size and not self._owed and not self._unsent \
+                and isinstance(self._peer, socket.socket):
+            frame = self._received
+            if len(frame) == size:
+                self._received = b""
+            else:
+                frame, self._received = frame[:size], frame[size:]
+            state = self.cabinet.begin(self.codec.decode_command(frame))
+            if state is None:
+                self._owed = True        # the cabinet answers when the motion has ended
+            else:
+                self._answer(state)
 
     def _answer(self, state) -> None:
         reply = self.codec.encode_state(state)
@@ -399,6 +412,7 @@ class CabinetServer:
         self._unsent = self._unsent[sent:]
         if not self._unsent:
             self._rewatch()
+            self._serve_received()
 
     def _end_session(self, reason: str) -> None:
         sock, address = self._peer, self._address
