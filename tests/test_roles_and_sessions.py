@@ -349,6 +349,7 @@ def test_closing_the_emulator_during_a_synchronous_motion_ends_its_server_thread
     failures = []
     previous, threading.excepthook = threading.excepthook, failures.append
     try:
+        before = set(threading.enumerate())     # (earlier tests' emulators may still be closing)
         emulator = Emulator(clock="realtime").start()
         raw = socket.create_connection(emulator.address, timeout=5.0)
         try:
@@ -356,8 +357,9 @@ def test_closing_the_emulator_during_a_synchronous_motion_ends_its_server_thread
             assert raw_exchange(raw, Command.SET_EXECUTION_TYPE, ExecutionType.SYNCHRONOUS)[0] == 1.0
             raw.sendall(struct.pack("!8f", Command.JOINT_POSITION, *(start + [1.5, 0, 0, 0, 0, 0, 0])))
             assert wait_until(lambda: emulator.arm.motion_active, 5.0)
-            serving = [t for t in threading.enumerate() if t.name == "cabinet-server"]
-            assert len(serving) == 1          # one thread serves the socket and keeps the time
+            serving = [t for t in threading.enumerate() if t not in before]
+            # one thread serves the socket and keeps the time, and it is the only one this emulator started
+            assert [t.name for t in serving] == ["cabinet-server"]
             emulator.close()
             serving[0].join(5.0)
             assert not serving[0].is_alive()
