@@ -75,7 +75,15 @@ def _count(name: str, seconds: int, folder: str) -> int:
     return int(match.group(1))
 
 
+def _warm(name: str) -> None:
+    """One run outside callgrind first, so that numba's on-disk cache holds every compiled function
+    the scenario calls: otherwise the first counted run would compile and the second load."""
+    subprocess.run([sys.executable, __file__, "--run", name, "1"], check=True, cwd=ROOT,
+                   env={**os.environ, "PYTHONHASHSEED": "0"})
+
+
 def instructions_per_tick(name: str) -> int:
+    _warm(name)
     with tempfile.TemporaryDirectory() as folder:
         return (_count(name, 2, folder) - _count(name, 1, folder)) // TICKS_PER_SECOND
 

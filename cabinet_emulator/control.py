@@ -8,8 +8,9 @@ the position controller without touching the arm.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
+from .jit import jit
+from .model.chain import forward, jacobian, local_rotations, log3, mass_matrix, rnea, spd_inverse
 from .settings import NO_LIMIT
 
 __all__ = ["Controller", "PositionController", "JointImpedanceController", "CartesianImpedanceController"]
@@ -44,14 +45,15 @@ class PositionController(Controller):
         self.kd = 2.0 * bandwidth
 
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        # In place: the tick is Python, where each temporary array costs a few tenths of a µs.
-        acceleration = reference.q - q
-        acceleration *= self.kp
-        acceleration += reference.qdd
-        rate_error = reference.qd - qd
-        rate_error *= self.kd
-        acceleration += rate_error
-        return self.model.rnea(q, qd, acceleration)
+        return _position_law(self.model.chain, q, qd, reference.q, reference.qd, reference.qdd, self.kp, self.kd)
+
+
+@jit
+def _position_law(chain, q, qd, ref_q, ref_qd, ref_qdd, kp, kd):
+    acceleration = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        acceleration[i] = ref_qdd[i] + kp * (ref_q[i] - q[i]) + kd * (ref_qd[i] - qd[i])
+    return rnea(chain, local_rotations(chain, q), qd, acceleration)
 
 
 class JointImpedanceController(Controller):
@@ -69,11 +71,20 @@ class JointImpedanceController(Controller):
         self._damping_factor = 4.0 * self.damping_ratio**2 * self.stiffness   # D² = 4ζ²·K·M_ii
 
     def torque(self, reference, q, qd):
-        damping = np.sqrt(self._damping_factor * self.model.mass_diagonal(q))
-        torque = self.model.rnea(q, qd, reference.qdd)
-        torque += self.stiffness * (reference.q - q)
-        torque += damping * (reference.qd - qd)
-        return torque
+        return _joint_impedance_law(self.model.chain, self.model.tool, q, qd, reference.q, reference.qd,
+                                    reference.qdd, self.stiffness, self._damping_factor)
+
+
+@jit
+def _joint_impedance_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, stiffness, damping_factor):
+    local = local_rotations(chain, q)
+    rotations, origins = forward(chain, tool, local)
+    mass = mass_matrix(chain, rotations, origins)
+    torque = rnea(chain, local, qd, ref_qdd)
+    for i in range(q.shape[0]):
+        damping = np.sqrt(damping_factor[i] * mass[i, i])
+        torque[i] += stiffness[i] * (ref_q[i] - q[i]) + damping * (ref_qd[i] - qd[i])
+    return torque
 
 
 # How often the Cartesian controller refreshes its pose-dependent dynamics (Λ, damping, projector).
@@ -112,120 +123,230 @@ class CartesianImpedanceController(Controller):
         self.max_velocity = np.array(p.max_cartesian_velocity, dtype=np.float64) * scale
         self.max_deviation = np.array(p.max_path_deviation, dtype=np.float64) * scale
         self.position_limit = np.array(getattr(p, "position_limit", np.full(6, np.inf)), dtype=np.float64) * scale
-        # Checks that cannot trigger at the 1e6 "no limit" stand-ins are skipped (cost per tick).
-        self._limits_force = bool(np.any(self.max_force < NO_LIMIT))
-        self._limits_velocity = bool(np.any(self.max_velocity < NO_LIMIT * 1e-3))
-        self._limits_deviation = bool(np.any(self.max_deviation < NO_LIMIT * 1e-3))
-        self._limits_position = bool(np.any(self.position_limit < NO_LIMIT * 1e-3))
         self.pattern = pattern          # a ForcePattern, or None
-        self.last_force = np.zeros(6)   # the controller's TCP wrench, TCP frame (for tests and logs)
-        self._additional = bool(np.any(self.additional_force != 0.0))
-        self._r6 = np.zeros((6, 6))
-        self._base = np.zeros((2, 6))
-        self._error = np.zeros(6)
-        self._null_state = np.zeros(14)
-        self._null_map = np.zeros((7, 14))
+        # The law's settings as one array (rows: K, ζ, additional force, maximum force, velocity and
+        # deviation, the overlay's position limit, then K_n, ζ_n and whether the maximum force
+        # stops). A limit vector that holds only the 1e6 "no limit" stand-ins cannot trigger, so
+        # it goes in as infinity, as if absent.
+        def limit(values, no_limit):
+            return values if np.any(values < no_limit) else np.full(6, np.inf)
+        self._settings = np.array([
+            self.stiffness, self.damping_ratio, self.additional_force, limit(self.max_force, NO_LIMIT),
+            limit(self.max_velocity, NO_LIMIT * 1e-3), limit(self.max_deviation, NO_LIMIT * 1e-3),
+            limit(self.position_limit, NO_LIMIT * 1e-3),
+            [self.null_stiffness, self.null_damping_ratio, float(self.stop_on_max_force), 0.0, 0.0, 0.0]])
+        # Pose-dependent dynamics kept between refreshes: rows 0-6 the null-space map, row 7 the
+        # damping D of the six DOFs.
+        self._dynamics = np.zeros((8, 14))
+        self._out = np.zeros((3, 7))    # the last tick's torque, TCP wrench and pose error
         self._ticks_to_update = 0
 
+    @property
+    def last_force(self) -> np.ndarray:
+        """The controller's TCP wrench in the last tick (TCP frame, DOF order; for tests and logs)."""
+        return self._out[1, :6].copy()
 
     def overlay_force(self, deviation: np.ndarray) -> np.ndarray:
+        """The overlay's force now, with the TCP at ``deviation`` from its set-point."""
         if self.pattern is None or self.pattern_start is None:
-            return _ZERO6
+            return _ZERO6.copy()
         force = self.pattern.force(self.time - self.pattern_start)
-        if not self._limits_position:
-            return force
-        # The position limit bounds the deflection the overlay may cause: past it, the overlay
-        # stops pushing outward on that DOF (it may still pull back).
-        outward = (np.abs(deviation) >= self.position_limit) & (np.sign(force) == np.sign(deviation))
-        if outward.any():
-            force = np.where(outward, 0.0, force)
+        _limit_overlay(force, np.asarray(deviation, dtype=np.float64), self._settings[6])
         return force
 
     def torque(self, reference, q, qd):
-        # Written for few numpy calls (each costs a few tenths of a microsecond at these sizes, and
-        # `a @ b` three times `a.dot(b)`): error and rate share one 2×6 array and one change of frame.
-        model = self.model
-        position, rotation, jacobian = model.tcp_pose_and_jacobian(q)
-        cartesian = reference.cartesian
-        if cartesian is None:
-            ref_position, ref_rotation = model.tcp_pose(reference.q)
-        else:
-            ref_position, ref_rotation = cartesian.position, cartesian.rotation
-        # Base → TCP frame, columns in the DOF order X, Y, Z, A, B, C (A, B, C about z, y, x).
-        r6 = self._r6
-        r6[:3, :3] = rotation
-        r6[3:, 3:] = rotation[:, ::-1]
-        base = self._base            # rows: pose error and its rate, base frame
-        np.subtract(ref_position, position, out=base[0, :3])
-        base[0, 3:] = pin.log3(ref_rotation.dot(rotation.T))
-        if cartesian is not None:
-            base[1, :3] = cartesian.linear_velocity
-            base[1, 3:] = cartesian.angular_velocity
-        elif reference.qd.any():
-            base[1] = model.jacobian(reference.q).dot(reference.qd)
-        else:
-            base[1] = 0.0
-        twist = jacobian.dot(qd)
-        base[1] -= twist
-        error, error_rate = base.dot(r6)
-        if self._ticks_to_update <= 0:
-            self._update_dynamics(q, jacobian, r6)
+        model, cartesian = self.model, reference.cartesian
+        overlay = _ZERO6
+        if self.pattern_start is not None and self.pattern is not None:
+            overlay = self.pattern.force(self.time - self.pattern_start)
+        refresh = self._ticks_to_update <= 0
+        if refresh:
+            self._ticks_to_update = MODEL_UPDATE_TICKS
         self._ticks_to_update -= 1
-        force = self.stiffness * error
-        force += self._damping * error_rate
-        if self._additional:
-            force += self.additional_force
-        self._error = error
-        if self.pattern_start is not None:
-            force += self.overlay_force(-error)
-        if self._limits_force and (np.abs(force) > self.max_force).any():
-            over = np.abs(force) > self.max_force
-            if self.stop_on_max_force:
-                self.violation = f"maximum control force exceeded on {_dofs(over)}"
-            force = np.clip(force, -self.max_force, self.max_force)
-        self.last_force = force
-        if self._limits_velocity:
-            velocity = np.abs(twist.dot(r6))
-            if (velocity > self.max_velocity).any():
-                self.violation = f"maximum Cartesian velocity exceeded on {_dofs(velocity > self.max_velocity)}"
-        if self._limits_deviation and (np.abs(error) > self.max_deviation).any():
-            self.violation = f"maximum path deviation exceeded on {_dofs(np.abs(error) > self.max_deviation)}"
-        null = self._null_state
-        np.subtract(reference.q, q, out=null[:7])
-        null[7:] = qd
-        # The arm's own dynamics along the reference (M·q̈_ref + C·q̇ + g) are fed forward, so the
-        # spring only answers external forces and tracking error.
-        torque = r6.dot(force).dot(jacobian)
-        torque += model.rnea(q, qd, reference.qdd)
-        torque += self._null_map.dot(null)
-        return torque
+        if cartesian is None:
+            exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
+                                      False, _ZERO3, _EYE3, _ZERO3, _ZERO3, overlay, self._settings,
+                                      self._dynamics, refresh, self._out)
+        else:
+            exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
+                                      True, cartesian.position, cartesian.rotation, cartesian.linear_velocity,
+                                      cartesian.angular_velocity, overlay, self._settings, self._dynamics,
+                                      refresh, self._out)
+        if exceeded:
+            # As checked in this order, the last one found names the violation.
+            if exceeded >> 12:
+                self.violation = f"maximum path deviation exceeded on {_dofs(exceeded >> 12)}"
+            elif exceeded >> 6 & 63:
+                self.violation = f"maximum Cartesian velocity exceeded on {_dofs(exceeded >> 6 & 63)}"
+            elif self.stop_on_max_force:
+                self.violation = f"maximum control force exceeded on {_dofs(exceeded & 63)}"
+        return self._out[0].copy()
 
     @property
     def last_deviation(self) -> np.ndarray:
         """Where the TCP is relative to its set-point in the last tick (TCP frame, DOF order)."""
-        return -self._error
-
-    def _update_dynamics(self, q, jacobian, r6) -> None:
-        """Operational-space inertia, damping and null-space projector. They change with the pose
-        only, slowly next to the 1 ms tick, so they are refreshed every MODEL_UPDATE_TICKS (M⁻¹, a
-        6×6 inversion and the projector would otherwise dominate the control cycle)."""
-        mass_inv = self.model.mass_matrix_inverse(q)
-        jm = jacobian.dot(mass_inv)
-        lam = np.linalg.inv(jm.dot(jacobian.T) + _LAMBDA_REGULARISATION)   # base frame
-        lam_tcp = (r6 * lam.dot(r6)).sum(axis=0)                          # diag(R6ᵀ Λ R6), DOF order
-        self._damping = 2.0 * self.damping_ratio * np.sqrt(self.stiffness * np.maximum(lam_tcp, 0.0))
-        null_damping = 2.0 * self.null_damping_ratio * np.sqrt(self.null_stiffness * self.model.mass_diagonal(q))
-        projector = _EYE7 - jacobian.T.dot(lam).dot(jm)
-        # τ_null = P·(K_n·(q_ref − q) − D_n·q̇) as one product with the stacked (q_ref − q, q̇).
-        np.multiply(projector, self.null_stiffness, out=self._null_map[:, :7])
-        np.multiply(projector, -null_damping, out=self._null_map[:, 7:])
-        self._ticks_to_update = MODEL_UPDATE_TICKS
+        return -self._out[2, :6]
 
 
+@jit
+def _limit_overlay(force, deviation, position_limit):
+    """The position limit bounds the deflection the overlay may cause: past it, the overlay stops
+    pushing outward on that DOF (it may still pull back). In place."""
+    for i in range(6):
+        if abs(deviation[i]) >= position_limit[i] and np.sign(force[i]) == np.sign(deviation[i]):
+            force[i] = 0.0
+
+
+@jit
+def _to_tcp_frame(vector, rotation, out):
+    """A base-frame (linear, angular) 6-vector in the TCP frame, in the DOF order X, Y, Z, A, B, C
+    (A, B, C about z, y, x)."""
+    for c in range(3):
+        out[c] = rotation[0, c] * vector[0] + rotation[1, c] * vector[1] + rotation[2, c] * vector[2]
+        out[5 - c] = rotation[0, c] * vector[3] + rotation[1, c] * vector[4] + rotation[2, c] * vector[5]
+
+
+@jit
+def _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, has_target, target_position, target_rotation,
+                   target_linear_velocity, target_angular_velocity, overlay, settings, dynamics, refresh, out):
+    """One tick of the Cartesian impedance law (see CartesianImpedanceController). Writes the
+    torque, the TCP wrench and the pose error into ``out``; returns which DOFs exceeded the
+    maximum force (bits 0-5), velocity (bits 6-11) and path deviation (bits 12-17)."""
+    n = q.shape[0]
+    local = local_rotations(chain, q)
+    rotations, origins = forward(chain, tool, local)
+    J = jacobian(rotations, origins)
+    rotation, position = rotations[n], origins[n]
+    if has_target:
+        ref_rotations, ref_origins = rotations, origins      # unused
+        ref_position, ref_rotation = target_position, target_rotation
+    else:
+        ref_rotations, ref_origins = forward(chain, tool, local_rotations(chain, ref_q))
+        ref_position, ref_rotation = ref_origins[n], ref_rotations[n]
+    # Pose error and its rate in the base frame, then in the TCP frame.
+    base_error, base_rate, twist = np.empty(6), np.zeros(6), np.empty(6)
+    for r in range(3):
+        base_error[r] = ref_position[r] - position[r]
+    relative = np.empty((3, 3))   # R_ref·Rᵀ
+    for r in range(3):
+        for c in range(3):
+            relative[r, c] = ref_rotation[r, 0] * rotation[c, 0] + ref_rotation[r, 1] * rotation[c, 1] \
+                + ref_rotation[r, 2] * rotation[c, 2]
+    log3(relative, base_error[3:])
+    if has_target:
+        for r in range(3):
+            base_rate[r], base_rate[3 + r] = target_linear_velocity[r], target_angular_velocity[r]
+    elif np.any(ref_qd != 0.0):
+        J_ref = jacobian(ref_rotations, ref_origins)
+        for r in range(6):
+            for j in range(n):
+                base_rate[r] += J_ref[r, j] * ref_qd[j]
+    for r in range(6):
+        total = 0.0
+        for j in range(n):
+            total += J[r, j] * qd[j]
+        twist[r] = total
+        base_rate[r] -= total
+    error, rate = np.empty(6), np.empty(6)
+    _to_tcp_frame(base_error, rotation, error)
+    _to_tcp_frame(base_rate, rotation, rate)
+    if refresh:
+        _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics)
+    # The spring and damper, the overlay, the maximum force.
+    deviation, force, overlay = np.empty(6), np.empty(6), overlay.copy()
+    for i in range(6):
+        deviation[i] = -error[i]
+    _limit_overlay(overlay, deviation, settings[6])
+    exceeded = 0
+    for i in range(6):
+        f = settings[0, i] * error[i] + dynamics[7, i] * rate[i] + settings[2, i] + overlay[i]
+        limit = settings[3, i]
+        if abs(f) > limit:
+            exceeded |= 1 << i
+            f = min(max(f, -limit), limit)
+        force[i] = f
+        out[1, i], out[2, i] = f, error[i]
+    velocity = np.empty(6)
+    _to_tcp_frame(twist, rotation, velocity)
+    for i in range(6):
+        if abs(velocity[i]) > settings[4, i]:
+            exceeded |= 1 << (6 + i)
+        if abs(error[i]) > settings[5, i]:
+            exceeded |= 1 << (12 + i)
+    # τ = Jᵀ·F (F back in the base frame) + the arm's own dynamics along the reference
+    # (M·q̈_ref + C·q̇ + g, fed forward so that the spring only answers external forces and
+    # tracking error) + the null-space term P·(K_n·(q_ref − q) − D_n·q̇).
+    wrench = np.empty(6)
+    for r in range(3):
+        wrench[r] = rotation[r, 0] * force[0] + rotation[r, 1] * force[1] + rotation[r, 2] * force[2]
+        wrench[3 + r] = rotation[r, 2] * force[3] + rotation[r, 1] * force[4] + rotation[r, 0] * force[5]
+    torque = rnea(chain, local, qd, ref_qdd)
+    for j in range(n):
+        total = 0.0
+        for r in range(6):
+            total += J[r, j] * wrench[r]
+        for k in range(n):
+            total += dynamics[j, k] * (ref_q[k] - q[k]) + dynamics[j, n + k] * qd[k]
+        out[0, j] = torque[j] + total
+    return exceeded
+
+
+@jit
+def _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics):
+    """Operational-space inertia Λ = (J·M⁻¹·Jᵀ)⁻¹, the damping it gives each DOF and the
+    null-space projector I − Jᵀ·Λ·J·M⁻¹. They change with the pose only, slowly next to the 1 ms
+    tick, so they are refreshed every MODEL_UPDATE_TICKS."""
+    n = J.shape[1]
+    mass = mass_matrix(chain, rotations, origins)
+    mass_inv = spd_inverse(mass)
+    jm = np.zeros((6, n))
+    for r in range(6):
+        for c in range(n):
+            for k in range(n):
+                jm[r, c] += J[r, k] * mass_inv[k, c]
+    inverse_lambda = np.zeros((6, 6))
+    for r in range(6):
+        for c in range(6):
+            for k in range(n):
+                inverse_lambda[r, c] += jm[r, k] * J[c, k]
+        inverse_lambda[r, r] += 1e-9      # keeps Λ finite at a singularity
+    lam = spd_inverse(inverse_lambda)     # base frame
+    # diag(R6ᵀ·Λ·R6) in the DOF order: each TCP axis' inertia.
+    axes = np.zeros((6, 6))
+    for c in range(3):
+        for r in range(3):
+            axes[r, c] = rotation[r, c]
+            axes[3 + r, 5 - c] = rotation[r, c]
+    for c in range(6):
+        inertia = 0.0
+        for r in range(6):
+            for k in range(6):
+                inertia += axes[r, c] * lam[r, k] * axes[k, c]
+        dynamics[7, c] = 2.0 * settings[1, c] * np.sqrt(settings[0, c] * max(inertia, 0.0))
+    null_stiffness, null_damping_ratio = settings[7, 0], settings[7, 1]
+    lam_jm = np.zeros((6, n))
+    for r in range(6):
+        for c in range(n):
+            for k in range(6):
+                lam_jm[r, c] += lam[r, k] * jm[k, c]
+    null_damping = np.empty(n)
+    for k in range(n):
+        null_damping[k] = 2.0 * null_damping_ratio * np.sqrt(null_stiffness * mass[k, k])
+    for j in range(n):
+        for k in range(n):
+            projector = 1.0 if j == k else 0.0
+            for r in range(6):
+                projector -= J[r, j] * lam_jm[r, k]
+            # τ_null = P·(K_n·(q_ref − q) − D_n·q̇) as one product with the stacked (q_ref − q, q̇).
+            dynamics[j, k] = projector * null_stiffness
+            dynamics[j, n + k] = -projector * null_damping[k]
+
+
+_ZERO3 = np.zeros(3)
 _ZERO6 = np.zeros(6)
-_EYE7 = np.eye(7)
-_LAMBDA_REGULARISATION = 1e-9 * np.eye(6)   # keeps Λ = (J M⁻¹ Jᵀ)⁻¹ finite at a singularity
+_EYE3 = np.eye(3)
 
 
-def _dofs(mask) -> str:
-    return ", ".join(name for name, hit in zip(("X", "Y", "Z", "A", "B", "C"), mask) if hit)
+def _dofs(bits: int) -> str:
+    """The DOFs whose bits are set (bit 0: X ... bit 5: C)."""
+    return ", ".join(name for i, name in enumerate(("X", "Y", "Z", "A", "B", "C")) if bits >> i & 1)

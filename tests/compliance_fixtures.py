@@ -173,7 +173,7 @@ def dof_frame(rotation) -> np.ndarray:
 
 def tcp_inertia(model, q) -> np.ndarray:
     """Operational-space inertia Λ = (J M⁻¹ Jᵀ)⁻¹ at the TCP, in the TCP frame's DOF order."""
-    _, rotation, jacobian = model.tcp_pose_and_jacobian(q)
+    rotation, jacobian = model.tcp_pose(q)[1], model.jacobian(q)
     frame = dof_frame(rotation)
     lam = np.linalg.inv(jacobian @ np.linalg.solve(model.mass_matrix(q), jacobian.T))
     return frame.T @ lam @ frame
@@ -194,7 +194,7 @@ def predicted_motion(model, q, stiffness, damping, force, frequency, null_stiffn
     null space K_n, 2ζ_n√(K_n·M_ii) through the projector I − JᵀΛJM⁻¹, and the joints' own damping.
     Written from the documented law, not from the controller's code, and exact for small motions."""
     mass = model.mass_matrix(q)
-    _, rotation, jacobian = model.tcp_pose_and_jacobian(q)
+    rotation, jacobian = model.tcp_pose(q)[1], model.jacobian(q)
     tcp_jacobian = dof_frame(rotation).T @ jacobian
     lam_base = np.linalg.inv(jacobian @ np.linalg.solve(mass, jacobian.T))
     projector = np.eye(7) - jacobian.T @ lam_base @ jacobian @ np.linalg.inv(mass)

@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 
 from cabinet_emulator.model import RobotModel
+from cabinet_emulator.model import chain
 
 # Table B.2: standard DH, theta_i = q_i, a_i = 0.
 DH_ALPHA = np.array([-1, 1, 1, -1, -1, 1, 0]) * np.pi / 2
@@ -131,23 +132,44 @@ def test_dynamics_are_mutually_consistent():
         np.testing.assert_allclose(m.rnea(q, v, a), M @ a + m.nonlinear_effects(q, v), atol=1e-10)
 
 
-def test_the_controller_shortcuts_agree_with_the_plain_calls():
-    # One kinematics pass for pose and Jacobian, Pinocchio's O(n) M⁻¹, the mass diagonal: the
-    # Cartesian controller's per-tick forms of what tcp_pose, jacobian and mass_matrix give.
-    m = RobotModel()
+@pytest.mark.parametrize("robot", ["iiwa14", "iiwa7"])
+def test_the_compiled_chain_agrees_with_pinocchio(robot):
+    # The torque laws and IK run on model/chain.py's compiled kinematics and dynamics, built from
+    # the Pinocchio model: they must be the same model to rounding (the iiwa 7's URDF turns
+    # joints about y and −y, which the chain re-expresses as z axes).
+    m = RobotModel(robot)
     m.set_tool(make_tool())
     rng = np.random.default_rng(5)
     for q in random_q(m, rng, 20):
-        position, rotation, jacobian = m.tcp_pose_and_jacobian(q)
+        v, a = rng.normal(size=7), rng.normal(size=7)
+        local = chain.local_rotations(m.chain, q)
+        rotations, origins = chain.forward(m.chain, m.tool, local)
         p, R = m.tcp_pose(q)
-        np.testing.assert_allclose(position, p, atol=1e-15)
-        np.testing.assert_allclose(rotation, R, atol=1e-15)
-        np.testing.assert_allclose(jacobian, m.jacobian(q), atol=1e-14)
-        M = m.mass_matrix(q)
-        inverse = m.mass_matrix_inverse(q)
-        np.testing.assert_array_equal(inverse, inverse.T)
-        np.testing.assert_allclose(inverse @ M, np.eye(7), atol=1e-9)
-        np.testing.assert_array_equal(m.mass_diagonal(q), np.diag(M))
+        np.testing.assert_allclose(origins[-1], p, atol=1e-14)
+        np.testing.assert_allclose(rotations[-1], R, atol=1e-14)
+        np.testing.assert_allclose(chain.jacobian(rotations, origins), m.jacobian(q), atol=1e-14)
+        # Torques of up to ~300 Nm: 1e-10 Nm is rounding.
+        np.testing.assert_allclose(chain.rnea(m.chain, local, v, a), m.rnea(q, v, a), atol=1e-10)
+        M = chain.mass_matrix(m.chain, rotations, origins)
+        np.testing.assert_array_equal(M, M.T)
+        np.testing.assert_allclose(M, m.mass_matrix(q), atol=1e-12)
+        np.testing.assert_allclose(chain.spd_inverse(M) @ M, np.eye(7), atol=1e-9)
+        np.testing.assert_allclose(chain.spd_solve(M, a), np.linalg.solve(M, a), atol=1e-9)
+        motion = pin.SE3(pin.exp3(rng.normal(size=3) * rng.choice([1e-6, 1e-3, 1.0, 3.0])), rng.normal(size=3))
+        twist = np.empty(6)
+        chain.log6(motion.rotation, motion.translation, twist)
+        np.testing.assert_allclose(twist, pin.log6(motion).vector, atol=1e-12)
+
+
+def test_log3_is_exact_near_the_half_turn_and_the_identity():
+    rng = np.random.default_rng(6)
+    out = np.empty(3)
+    for angle in (0.0, 1e-12, 1e-6, 1.0, np.pi - 1e-6, np.pi - 1e-12, np.pi):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        chain.log3(pin.exp3(angle * axis), out)
+        # The half turn has two rotation vectors, ±π·axis.
+        assert min(np.abs(out - angle * axis).max(), np.abs(out + angle * axis).max()) <= 1e-9
 
 
 def test_hot_calls_return_independent_arrays():

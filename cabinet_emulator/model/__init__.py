@@ -17,6 +17,9 @@ import pathlib
 import numpy as np
 import pinocchio as pin
 
+from . import chain as _chain
+from .chain import chain_array, tool_array
+
 __all__ = ["RobotModel", "ARMATURE", "HOME"]
 
 _HERE = pathlib.Path(__file__).resolve().parent
@@ -81,8 +84,12 @@ class RobotModel:
         self._flange_in_joint = pin.SE3(flange.placement)
         self._T_flange_tcp = np.eye(4)
         self.pin_model = model
+        #: The same model as arrays for the compiled torque laws (model/chain.py); ``tool`` is
+        #: the TCP in the last joint's frame, changed in place by set_tool.
+        self.chain, self._last_alignment = chain_array(model)
+        self.tool = tool_array(self._last_alignment, flange.placement.rotation, flange.placement.translation)
         self._data = model.createData()
-        self._eye6 = np.eye(6)
+        self._unlocked = np.zeros(model.nv, dtype=bool)
         self.last_ik_iterations = 0
         # Pinocchio versions differ on whether crba fills the lower triangle; check once.
         M = pin.crba(model, self._data, np.full(model.nq, 0.5))
@@ -98,7 +105,9 @@ class RobotModel:
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
             raise ValueError("T_flange_tcp rotation is not a proper rotation matrix")
         self._T_flange_tcp = T
-        self.pin_model.frames[self._tcp].placement = self._flange_in_joint * pin.SE3(R, T[:3, 3])
+        placement = self._flange_in_joint * pin.SE3(R, T[:3, 3])
+        self.pin_model.frames[self._tcp].placement = placement
+        self.tool[:] = tool_array(self._last_alignment, placement.rotation, placement.translation)
 
     @property
     def T_flange_tcp(self) -> np.ndarray:
@@ -115,14 +124,6 @@ class RobotModel:
 
     def tcp_pose(self, q):
         return self._frame_pose(q, self._tcp)
-
-    def tcp_pose_and_jacobian(self, q):
-        """(position, rotation, jacobian) of the TCP at q from one forward-kinematics pass."""
-        model, data = self.pin_model, self._data
-        pin.computeJointJacobians(model, data, q)
-        oMf = pin.updateFramePlacement(model, data, self._tcp)
-        jacobian = pin.getFrameJacobian(model, data, self._tcp, pin.LOCAL_WORLD_ALIGNED)
-        return oMf.translation.copy(), oMf.rotation.copy(), jacobian
 
     def jacobian(self, q) -> np.ndarray:
         """(6, 7) Jacobian of the TCP origin, LOCAL_WORLD_ALIGNED."""
@@ -144,15 +145,6 @@ class RobotModel:
             M[self._lower] = M.T[self._lower]
         return M
 
-    def mass_diagonal(self, q) -> np.ndarray:
-        return pin.crba(self.pin_model, self._data, q).diagonal().copy()
-
-    def mass_matrix_inverse(self, q) -> np.ndarray:
-        """M(q)⁻¹ from Pinocchio's O(n) algorithm (no factorisation of M)."""
-        inverse = pin.computeMinverse(self.pin_model, self._data, q).copy()
-        inverse[self._lower] = inverse.T[self._lower]   # Pinocchio fills the upper triangle only
-        return inverse
-
     def rnea(self, q, v, a) -> np.ndarray:
         return pin.rnea(self.pin_model, self._data, q, v, a).copy()
 
@@ -173,35 +165,13 @@ class RobotModel:
         quadratic: from a seed one control tick away it takes one iteration.
         `last_ik_iterations` records how many Jacobian steps the last call took.
         """
-        model, data, tcp = self.pin_model, self._data, self._tcp
-        target = pin.SE3(np.asarray(R, dtype=float), np.asarray(p, dtype=float))
-        q = np.minimum(np.maximum(np.asarray(q_seed, dtype=float), self.q_min), self.q_max)
-        tol_p2, tol_r2 = position_tolerance**2, rotation_tolerance**2
-        for it in range(max_iterations + 1):
-            pin.computeJointJacobians(model, data, q)  # forward kinematics and all joint Jacobians
-            error = pin.updateFramePlacement(model, data, tcp).actInv(target)
-            twist = pin.log6(error).vector
-            # |translation of T_cur⁻¹ T_target| is the position error, |ω| the rotation angle.
-            translation, rotation = error.translation, twist[3:]
-            ep2, er2 = float(translation.dot(translation)), float(rotation.dot(rotation))
-            if ep2 <= tol_p2 and er2 <= tol_r2:
-                self.last_ik_iterations = it
-                return q
-            if it == max_iterations:
-                break
-            J = pin.getFrameJacobian(model, data, tcp, pin.LOCAL)
-            if locked:
-                J = J.copy()
-                J[:, list(locked)] = 0.0    # a locked joint takes no part in the step
-            # Error-proportional damping (Levenberg-Marquardt after Sugihara 2011) plus a small
-            # floor that bounds steps near singularities.
-            damping = 1e-10 + 0.1 * (ep2 + er2)
-            dq = J.T.dot(np.linalg.solve(J.dot(J.T) + damping * self._eye6, twist))
-            step = max(map(abs, dq.tolist()))
-            if step > _MAX_IK_STEP:  # keep the linearisation valid far from the goal
-                dq *= _MAX_IK_STEP / step
-            q += dq
-            np.maximum(q, self.q_min, out=q)
-            np.minimum(q, self.q_max, out=q)
-        self.last_ik_iterations = max_iterations
-        return None
+        mask = self._unlocked
+        if locked:
+            mask = np.zeros(self.pin_model.nv, dtype=bool)
+            mask[list(locked)] = True
+        q, iterations, converged = _chain.ik(
+            self.chain, self.tool, np.asarray(R, dtype=np.float64), np.asarray(p, dtype=np.float64),
+            np.asarray(q_seed, dtype=np.float64), self.q_min, self.q_max, float(position_tolerance) ** 2,
+            float(rotation_tolerance) ** 2, int(max_iterations), mask, _MAX_IK_STEP)
+        self.last_ik_iterations = iterations
+        return q if converged else None

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
 
 from libiiwa.transforms import matrix_to_quaternion
+
+from ..jit import jit
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -23,7 +24,33 @@ def _rotation_vector(r: np.ndarray) -> np.ndarray:
     return (2.0 * math.atan2(s, w) / s) * np.array([x, y, z])
 
 
-def _exp_with_rate(r: np.ndarray, r_rate: np.ndarray):
-    """exp(r) and the spatial angular velocity J_l(r)·ṙ, with J_l(r) = J_r(r)ᵀ (Pinocchio's exp3 and
-    Jexp3 are exact near 0 and cost a fraction of the same in numpy per servo tick)."""
-    return pin.exp3(r), pin.Jexp3(r).T.dot(r_rate)
+@jit
+def exp_with_rate(r, r_rate, rotation, angular_velocity):
+    """exp(r) into ``rotation`` and the spatial angular velocity J_l(r)·ṙ into ``angular_velocity``
+    (J_l(r) = I + (1 − cos θ)/θ²·[r] + (θ − sin θ)/θ³·[r]², θ = |r|; series below 1e-3 rad, where
+    the closed forms lose digits)."""
+    theta2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    theta = math.sqrt(theta2)
+    if theta < 1e-3:
+        a = 1.0 - theta2 / 6.0 + theta2 * theta2 / 120.0             # sin θ / θ
+        b = 0.5 - theta2 / 24.0 + theta2 * theta2 / 720.0            # (1 − cos θ) / θ²
+        c = 1.0 / 6.0 - theta2 / 120.0 + theta2 * theta2 / 5040.0    # (θ − sin θ) / θ³
+    else:
+        half = math.sin(0.5 * theta)
+        a = math.sin(theta) / theta
+        b = 2.0 * half * half / theta2
+        c = (theta - math.sin(theta)) / (theta2 * theta)
+    x, y, z = r[0], r[1], r[2]
+    # [r] and [r]² = r·rᵀ − θ²·I
+    k = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
+    for i in range(3):
+        for j in range(3):
+            k2 = r[i] * r[j] - (theta2 if i == j else 0.0)
+            identity = 1.0 if i == j else 0.0
+            rotation[i, j] = identity + a * k[i][j] + b * k2
+    for i in range(3):
+        total = r_rate[i]
+        for j in range(3):
+            k2 = r[i] * r[j] - (theta2 if i == j else 0.0)
+            total += (b * k[i][j] + c * k2) * r_rate[j]
+        angular_velocity[i] = total

@@ -15,7 +15,7 @@ from .joint import (
     _SampledJointTrajectory, _calculate, _check_goal, _check_position_extrema, _check_start,
     _joint_input,
 )
-from .rotation import _exp_with_rate, _rotation_vector
+from .rotation import _rotation_vector, exp_with_rate
 
 
 class JointServo:
@@ -111,7 +111,8 @@ class CartesianServo:
 
     def _reference(self, x, xd) -> CartesianReference:
         x, xd = np.array(x), np.array(xd)
-        rotation, angular_velocity = _exp_with_rate(x[3:], xd[3:])
+        rotation, angular_velocity = np.empty((3, 3)), np.empty(3)
+        exp_with_rate(x[3:], xd[3:], rotation, angular_velocity)
         return CartesianReference(x[:3], rotation.dot(self.start_rotation), xd[:3], angular_velocity)
 
     def step(self, dt: float) -> CartesianReference:

@@ -14,14 +14,29 @@ from .base import (
 from .joint import _check_start
 from .rotation import _rotation_vector
 from .cartesian import _PathMotion
+from ..jit import jit
+from ..model.chain import spd_solve
 
 
-_EYE6 = np.eye(6)
-
-
-def _damped_pinv_solve(jacobian: np.ndarray, twist: np.ndarray, damping: float) -> np.ndarray:
-    # q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ x: least-norm joint rate, bounded near singularities.
-    return jacobian.T.dot(np.linalg.solve(jacobian.dot(jacobian.T) + damping**2 * _EYE6, twist))
+@jit
+def _joint_rate(J, linear_velocity, angular_velocity, damping):
+    """q̇ = Jᵀ·(J·Jᵀ + λ²·I)⁻¹·twist: the least-norm joint rate, bounded near singularities."""
+    twist = np.concatenate((linear_velocity, angular_velocity))
+    A = np.empty((6, 6))
+    for r in range(6):
+        for c in range(6):
+            total = damping * damping if r == c else 0.0
+            for k in range(J.shape[1]):
+                total += J[r, k] * J[c, k]
+            A[r, c] = total
+    y = spd_solve(A, twist)
+    qd = np.empty(J.shape[1])
+    for j in range(J.shape[1]):
+        total = 0.0
+        for r in range(6):
+            total += J[r, j] * y[r]
+        qd[j] = total
+    return qd
 
 
 class CartesianToJoint:
@@ -52,8 +67,7 @@ class CartesianToJoint:
         if q is None or not self.model.within_limits(q):
             raise UnreachableTarget("no IK solution within the joint limits for the TCP target")
         q = np.asarray(q, dtype=np.float64)
-        twist = np.concatenate([target.linear_velocity, target.angular_velocity])
-        qd = _damped_pinv_solve(self.model.jacobian(q), twist, self.damping)
+        qd = _joint_rate(self.model.jacobian(q), target.linear_velocity, target.angular_velocity, self.damping)
         self.reference = JointReference(q, qd, (qd - self.reference.qd) / dt)
         return self.reference
 
