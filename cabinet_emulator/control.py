@@ -7,10 +7,15 @@ the position controller without touching the arm.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .jit import jit
-from .model.chain import forward, jacobian, local_rotations, log3, mass_matrix, rnea, spd_inverse
+from .model.chain import (
+    _turn, _turn_back, forward, jacobian, kinematics_size, kinematics_views, local_rotations, log3, mass_matrix,
+    rnea, spd_inverse,
+)
 from .settings import NO_LIMIT
 
 __all__ = ["Controller", "PositionController", "JointImpedanceController", "CartesianImpedanceController"]
@@ -26,6 +31,7 @@ class Controller:
     pattern_start = None       # when that pattern (re)started; None: not running
 
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Joint torques (Nm) for this tick, in an array the controller reuses at its next call."""
         raise NotImplementedError
 
 
@@ -41,19 +47,26 @@ class PositionController(Controller):
         # ω·dt must stay well below ~0.8 at 1 ms for the discrete loop to be stable; 200 rad/s
         # tracks a PTP to ~1e-4 rad with a wide margin.
         self.model = model
-        self.kp = bandwidth * bandwidth
-        self.kd = 2.0 * bandwidth
+        self.kp = float(bandwidth) * float(bandwidth)
+        self.kd = 2.0 * float(bandwidth)
+        self._work = np.zeros(kinematics_size(7) + 7)
+        self._torque = np.zeros(7)
 
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return _position_law(self.model.chain, q, qd, reference.q, reference.qd, reference.qdd, self.kp, self.kd)
+        _position_law(self.model.chain, q, qd, reference.q, reference.qd, reference.qdd, self.kp, self.kd,
+                      self._work, self._torque)
+        return self._torque
 
 
 @jit
-def _position_law(chain, q, qd, ref_q, ref_qd, ref_qdd, kp, kd):
-    acceleration = np.empty(q.shape[0])
-    for i in range(q.shape[0]):
+def _position_law(chain, q, qd, ref_q, ref_qd, ref_qdd, kp, kd, work, torque):
+    n = q.shape[0]
+    local, _, _, _, links = kinematics_views(work, n)
+    acceleration = work[work.shape[0] - n:]
+    for i in range(n):
         acceleration[i] = ref_qdd[i] + kp * (ref_q[i] - q[i]) + kd * (ref_qd[i] - qd[i])
-    return rnea(chain, local_rotations(chain, q), qd, acceleration)
+    local_rotations(chain, q, local)
+    rnea(chain, local, qd, acceleration, torque, links)
 
 
 class JointImpedanceController(Controller):
@@ -69,22 +82,27 @@ class JointImpedanceController(Controller):
         self.stiffness = np.array(stiffness, dtype=np.float64)
         self.damping_ratio = np.array(damping_ratio, dtype=np.float64)
         self._damping_factor = 4.0 * self.damping_ratio**2 * self.stiffness   # D² = 4ζ²·K·M_ii
+        self._work = np.zeros(kinematics_size(7) + 49)
+        self._torque = np.zeros(7)
 
     def torque(self, reference, q, qd):
-        return _joint_impedance_law(self.model.chain, self.model.tool, q, qd, reference.q, reference.qd,
-                                    reference.qdd, self.stiffness, self._damping_factor)
+        _joint_impedance_law(self.model.chain, self.model.tool, q, qd, reference.q, reference.qd, reference.qdd,
+                             self.stiffness, self._damping_factor, self._work, self._torque)
+        return self._torque
 
 
 @jit
-def _joint_impedance_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, stiffness, damping_factor):
-    local = local_rotations(chain, q)
-    rotations, origins = forward(chain, tool, local)
-    mass = mass_matrix(chain, rotations, origins)
-    torque = rnea(chain, local, qd, ref_qdd)
-    for i in range(q.shape[0]):
-        damping = np.sqrt(damping_factor[i] * mass[i, i])
+def _joint_impedance_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, stiffness, damping_factor, work, torque):
+    n = q.shape[0]
+    local, rotations, origins, jacobians, links = kinematics_views(work, n)
+    mass = work[work.shape[0] - n * n:].reshape((n, n))
+    local_rotations(chain, q, local)
+    forward(chain, tool, local, rotations, origins)
+    mass_matrix(chain, rotations, origins, mass, jacobians)
+    rnea(chain, local, qd, ref_qdd, torque, links)
+    for i in range(n):
+        damping = math.sqrt(damping_factor[i] * mass[i, i])
         torque[i] += stiffness[i] * (ref_q[i] - q[i]) + damping * (ref_qd[i] - qd[i])
-    return torque
 
 
 # How often the Cartesian controller refreshes its pose-dependent dynamics (Λ, damping, projector).
@@ -139,6 +157,7 @@ class CartesianImpedanceController(Controller):
         # damping D of the six DOFs.
         self._dynamics = np.zeros((8, 14))
         self._out = np.zeros((3, 7))    # the last tick's torque, TCP wrench and pose error
+        self._work = np.zeros(2 * kinematics_size(7))
         self._ticks_to_update = 0
 
     @property
@@ -166,12 +185,12 @@ class CartesianImpedanceController(Controller):
         if cartesian is None:
             exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
                                       False, _ZERO3, _EYE3, _ZERO3, _ZERO3, overlay, self._settings,
-                                      self._dynamics, refresh, self._out)
+                                      self._dynamics, refresh, self._work, self._out)
         else:
             exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
                                       True, cartesian.position, cartesian.rotation, cartesian.linear_velocity,
                                       cartesian.angular_velocity, overlay, self._settings, self._dynamics,
-                                      refresh, self._out)
+                                      refresh, self._work, self._out)
         if exceeded:
             # As checked in this order, the last one found names the violation.
             if exceeded >> 12:
@@ -180,7 +199,7 @@ class CartesianImpedanceController(Controller):
                 self.violation = f"maximum Cartesian velocity exceeded on {_dofs(exceeded >> 6 & 63)}"
             elif self.stop_on_max_force:
                 self.violation = f"maximum control force exceeded on {_dofs(exceeded & 63)}"
-        return self._out[0].copy()
+        return self._out[0]
 
     @property
     def last_deviation(self) -> np.ndarray:
@@ -189,86 +208,81 @@ class CartesianImpedanceController(Controller):
 
 
 @jit
-def _limit_overlay(force, deviation, position_limit):
+def _overlay_push(push, deviation, position_limit):
     """The position limit bounds the deflection the overlay may cause: past it, the overlay stops
-    pushing outward on that DOF (it may still pull back). In place."""
-    for i in range(6):
-        if abs(deviation[i]) >= position_limit[i] and np.sign(force[i]) == np.sign(deviation[i]):
-            force[i] = 0.0
+    pushing outward on that DOF (it may still pull back)."""
+    if abs(deviation) >= position_limit and np.sign(push) == np.sign(deviation):
+        return 0.0
+    return push
 
 
 @jit
-def _to_tcp_frame(vector, rotation, out):
-    """A base-frame (linear, angular) 6-vector in the TCP frame, in the DOF order X, Y, Z, A, B, C
-    (A, B, C about z, y, x)."""
-    for c in range(3):
-        out[c] = rotation[0, c] * vector[0] + rotation[1, c] * vector[1] + rotation[2, c] * vector[2]
-        out[5 - c] = rotation[0, c] * vector[3] + rotation[1, c] * vector[4] + rotation[2, c] * vector[5]
+def _limit_overlay(force, deviation, position_limit):
+    for i in range(6):
+        force[i] = _overlay_push(force[i], deviation[i], position_limit[i])
+
+
+@jit
+def _to_tcp_frame(linear, angular, rotation):
+    """A base-frame (linear, angular) pair in the TCP frame, as a 6-tuple in the DOF order
+    X, Y, Z, A, B, C (A, B, C about z, y, x)."""
+    x = _turn_back(rotation, linear)
+    w = _turn_back(rotation, angular)
+    return (x[0], x[1], x[2], w[2], w[1], w[0])
 
 
 @jit
 def _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, has_target, target_position, target_rotation,
-                   target_linear_velocity, target_angular_velocity, overlay, settings, dynamics, refresh, out):
+                   target_linear_velocity, target_angular_velocity, overlay, settings, dynamics, refresh, work, out):
     """One tick of the Cartesian impedance law (see CartesianImpedanceController). Writes the
     torque, the TCP wrench and the pose error into ``out``; returns which DOFs exceeded the
     maximum force (bits 0-5), velocity (bits 6-11) and path deviation (bits 12-17)."""
     n = q.shape[0]
-    local = local_rotations(chain, q)
-    rotations, origins = forward(chain, tool, local)
-    J = jacobian(rotations, origins)
+    size = work.shape[0] // 2
+    local, rotations, origins, J, links = kinematics_views(work[:size], n)
+    local_rotations(chain, q, local)
+    forward(chain, tool, local, rotations, origins)
+    jacobian(rotations, origins, J)
     rotation, position = rotations[n], origins[n]
+    ref_twist = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if has_target:
-        ref_rotations, ref_origins = rotations, origins      # unused
         ref_position, ref_rotation = target_position, target_rotation
-    else:
-        ref_rotations, ref_origins = forward(chain, tool, local_rotations(chain, ref_q))
+        ref_twist = (target_linear_velocity[0], target_linear_velocity[1], target_linear_velocity[2],
+                     target_angular_velocity[0], target_angular_velocity[1], target_angular_velocity[2])
+    else:   # the TCP pose (and twist) of the joint reference
+        ref_local, ref_rotations, ref_origins, J_ref, _ = kinematics_views(work[size:], n)
+        local_rotations(chain, ref_q, ref_local)
+        forward(chain, tool, ref_local, ref_rotations, ref_origins)
         ref_position, ref_rotation = ref_origins[n], ref_rotations[n]
-    # Pose error and its rate in the base frame, then in the TCP frame.
-    base_error, base_rate, twist = np.empty(6), np.zeros(6), np.empty(6)
-    for r in range(3):
-        base_error[r] = ref_position[r] - position[r]
-    relative = np.empty((3, 3))   # R_ref·Rᵀ
+        if np.any(ref_qd != 0.0):
+            jacobian(ref_rotations, ref_origins, J_ref)
+            ref_twist = _times(J_ref, ref_qd)
+    twist = _times(J, qd)
+    # Pose error (log of R_ref·Rᵀ for the rotation) and its rate in the base frame, then in the TCP frame.
+    relative = links[:3, :3]          # scratch until rnea
     for r in range(3):
         for c in range(3):
             relative[r, c] = ref_rotation[r, 0] * rotation[c, 0] + ref_rotation[r, 1] * rotation[c, 1] \
                 + ref_rotation[r, 2] * rotation[c, 2]
-    log3(relative, base_error[3:])
-    if has_target:
-        for r in range(3):
-            base_rate[r], base_rate[3 + r] = target_linear_velocity[r], target_angular_velocity[r]
-    elif np.any(ref_qd != 0.0):
-        J_ref = jacobian(ref_rotations, ref_origins)
-        for r in range(6):
-            for j in range(n):
-                base_rate[r] += J_ref[r, j] * ref_qd[j]
-    for r in range(6):
-        total = 0.0
-        for j in range(n):
-            total += J[r, j] * qd[j]
-        twist[r] = total
-        base_rate[r] -= total
-    error, rate = np.empty(6), np.empty(6)
-    _to_tcp_frame(base_error, rotation, error)
-    _to_tcp_frame(base_rate, rotation, rate)
+    error = _to_tcp_frame((ref_position[0] - position[0], ref_position[1] - position[1], ref_position[2] - position[2]),
+                          log3(relative), rotation)
+    rate = _to_tcp_frame((ref_twist[0] - twist[0], ref_twist[1] - twist[1], ref_twist[2] - twist[2]),
+                         (ref_twist[3] - twist[3], ref_twist[4] - twist[4], ref_twist[5] - twist[5]), rotation)
+    velocity = _to_tcp_frame((twist[0], twist[1], twist[2]), (twist[3], twist[4], twist[5]), rotation)
     if refresh:
         _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics)
-    # The spring and damper, the overlay, the maximum force.
-    deviation, force, overlay = np.empty(6), np.empty(6), overlay.copy()
-    for i in range(6):
-        deviation[i] = -error[i]
-    _limit_overlay(overlay, deviation, settings[6])
+    # The spring and damper, the overlay (within its position limit), the maximum force; the
+    # velocity and deviation limits.
     exceeded = 0
+    position_limit = settings[6]
     for i in range(6):
-        f = settings[0, i] * error[i] + dynamics[7, i] * rate[i] + settings[2, i] + overlay[i]
+        push = _overlay_push(overlay[i], -error[i], position_limit[i])
+        f = settings[0, i] * error[i] + dynamics[7, i] * rate[i] + settings[2, i] + push
         limit = settings[3, i]
         if abs(f) > limit:
             exceeded |= 1 << i
             f = min(max(f, -limit), limit)
-        force[i] = f
         out[1, i], out[2, i] = f, error[i]
-    velocity = np.empty(6)
-    _to_tcp_frame(twist, rotation, velocity)
-    for i in range(6):
         if abs(velocity[i]) > settings[4, i]:
             exceeded |= 1 << (6 + i)
         if abs(error[i]) > settings[5, i]:
@@ -276,19 +290,31 @@ def _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, has_target, targe
     # τ = Jᵀ·F (F back in the base frame) + the arm's own dynamics along the reference
     # (M·q̈_ref + C·q̇ + g, fed forward so that the spring only answers external forces and
     # tracking error) + the null-space term P·(K_n·(q_ref − q) − D_n·q̇).
-    wrench = np.empty(6)
-    for r in range(3):
-        wrench[r] = rotation[r, 0] * force[0] + rotation[r, 1] * force[1] + rotation[r, 2] * force[2]
-        wrench[3 + r] = rotation[r, 2] * force[3] + rotation[r, 1] * force[4] + rotation[r, 0] * force[5]
-    torque = rnea(chain, local, qd, ref_qdd)
+    force = _turn(rotation, (out[1, 0], out[1, 1], out[1, 2]))
+    moment = _turn(rotation, (out[1, 5], out[1, 4], out[1, 3]))
+    torque = out[0]
+    rnea(chain, local, qd, ref_qdd, torque, links)
     for j in range(n):
-        total = 0.0
-        for r in range(6):
-            total += J[r, j] * wrench[r]
+        total = (J[0, j] * force[0] + J[1, j] * force[1] + J[2, j] * force[2]
+                 + J[3, j] * moment[0] + J[4, j] * moment[1] + J[5, j] * moment[2])
         for k in range(n):
             total += dynamics[j, k] * (ref_q[k] - q[k]) + dynamics[j, n + k] * qd[k]
-        out[0, j] = torque[j] + total
+        torque[j] += total
     return exceeded
+
+
+@jit
+def _times(J, v):
+    """J·v as a 6-tuple."""
+    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    for j in range(J.shape[1]):
+        t0 += J[0, j] * v[j]
+        t1 += J[1, j] * v[j]
+        t2 += J[2, j] * v[j]
+        t3 += J[3, j] * v[j]
+        t4 += J[4, j] * v[j]
+        t5 += J[5, j] * v[j]
+    return (t0, t1, t2, t3, t4, t5)
 
 
 @jit
@@ -297,41 +323,38 @@ def _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics
     null-space projector I − Jᵀ·Λ·J·M⁻¹. They change with the pose only, slowly next to the 1 ms
     tick, so they are refreshed every MODEL_UPDATE_TICKS."""
     n = J.shape[1]
-    mass = mass_matrix(chain, rotations, origins)
-    mass_inv = spd_inverse(mass)
+    mass, mass_inv, scratch = np.empty((n, n)), np.empty((n, n)), np.empty((2, n, n))
+    mass_matrix(chain, rotations, origins, mass, scratch[0])
+    spd_inverse(mass, mass_inv, scratch)
     jm = np.zeros((6, n))
     for r in range(6):
         for c in range(n):
             for k in range(n):
                 jm[r, c] += J[r, k] * mass_inv[k, c]
-    inverse_lambda = np.zeros((6, 6))
+    inverse_lambda, lam, scratch6 = np.zeros((6, 6)), np.empty((6, 6)), np.empty((2, 6, 6))
     for r in range(6):
         for c in range(6):
             for k in range(n):
                 inverse_lambda[r, c] += jm[r, k] * J[c, k]
         inverse_lambda[r, r] += 1e-9      # keeps Λ finite at a singularity
-    lam = spd_inverse(inverse_lambda)     # base frame
+    spd_inverse(inverse_lambda, lam, scratch6)     # base frame
     # diag(R6ᵀ·Λ·R6) in the DOF order: each TCP axis' inertia.
-    axes = np.zeros((6, 6))
     for c in range(3):
-        for r in range(3):
-            axes[r, c] = rotation[r, c]
-            axes[3 + r, 5 - c] = rotation[r, c]
-    for c in range(6):
-        inertia = 0.0
-        for r in range(6):
-            for k in range(6):
-                inertia += axes[r, c] * lam[r, k] * axes[k, c]
-        dynamics[7, c] = 2.0 * settings[1, c] * np.sqrt(settings[0, c] * max(inertia, 0.0))
+        for part in range(2):
+            axis = (rotation[0, c], rotation[1, c], rotation[2, c])
+            block = 3 * part
+            inertia = 0.0
+            for r in range(3):
+                for k in range(3):
+                    inertia += axis[r] * lam[block + r, block + k] * axis[k]
+            dof = c if part == 0 else 5 - c
+            dynamics[7, dof] = 2.0 * settings[1, dof] * math.sqrt(settings[0, dof] * max(inertia, 0.0))
     null_stiffness, null_damping_ratio = settings[7, 0], settings[7, 1]
     lam_jm = np.zeros((6, n))
     for r in range(6):
         for c in range(n):
             for k in range(6):
                 lam_jm[r, c] += lam[r, k] * jm[k, c]
-    null_damping = np.empty(n)
-    for k in range(n):
-        null_damping[k] = 2.0 * null_damping_ratio * np.sqrt(null_stiffness * mass[k, k])
     for j in range(n):
         for k in range(n):
             projector = 1.0 if j == k else 0.0
@@ -339,7 +362,7 @@ def _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics
                 projector -= J[r, j] * lam_jm[r, k]
             # τ_null = P·(K_n·(q_ref − q) − D_n·q̇) as one product with the stacked (q_ref − q, q̇).
             dynamics[j, k] = projector * null_stiffness
-            dynamics[j, n + k] = -projector * null_damping[k]
+            dynamics[j, n + k] = -projector * 2.0 * null_damping_ratio * math.sqrt(null_stiffness * mass[k, k])
 
 
 _ZERO3 = np.zeros(3)

@@ -142,32 +142,38 @@ def test_the_compiled_chain_agrees_with_pinocchio(robot):
     rng = np.random.default_rng(5)
     for q in random_q(m, rng, 20):
         v, a = rng.normal(size=7), rng.normal(size=7)
-        local = chain.local_rotations(m.chain, q)
-        rotations, origins = chain.forward(m.chain, m.tool, local)
+        local, rotations, origins = np.empty((7, 3, 3)), np.empty((8, 3, 3)), np.empty((8, 3))
+        chain.local_rotations(m.chain, q, local)
+        chain.forward(m.chain, m.tool, local, rotations, origins)
         p, R = m.tcp_pose(q)
         np.testing.assert_allclose(origins[-1], p, atol=1e-14)
         np.testing.assert_allclose(rotations[-1], R, atol=1e-14)
-        np.testing.assert_allclose(chain.jacobian(rotations, origins), m.jacobian(q), atol=1e-14)
+        J = np.empty((6, 7))
+        chain.jacobian(rotations, origins, J)
+        np.testing.assert_allclose(J, m.jacobian(q), atol=1e-14)
         # Torques of up to ~300 Nm: 1e-10 Nm is rounding.
-        np.testing.assert_allclose(chain.rnea(m.chain, local, v, a), m.rnea(q, v, a), atol=1e-10)
-        M = chain.mass_matrix(m.chain, rotations, origins)
+        tau = np.empty(7)
+        chain.rnea(m.chain, local, v, a, tau, np.empty((7, 6)))
+        np.testing.assert_allclose(tau, m.rnea(q, v, a), atol=1e-10)
+        M, inverse = np.empty((7, 7)), np.empty((7, 7))
+        chain.mass_matrix(m.chain, rotations, origins, M, np.empty((3, 7)))
         np.testing.assert_array_equal(M, M.T)
         np.testing.assert_allclose(M, m.mass_matrix(q), atol=1e-12)
-        np.testing.assert_allclose(chain.spd_inverse(M) @ M, np.eye(7), atol=1e-9)
+        chain.spd_inverse(M, inverse, np.empty((2, 7, 7)))
+        np.testing.assert_array_equal(inverse, inverse.T)
+        np.testing.assert_allclose(inverse @ M, np.eye(7), atol=1e-9)
         np.testing.assert_allclose(chain.spd_solve(M, a), np.linalg.solve(M, a), atol=1e-9)
         motion = pin.SE3(pin.exp3(rng.normal(size=3) * rng.choice([1e-6, 1e-3, 1.0, 3.0])), rng.normal(size=3))
-        twist = np.empty(6)
-        chain.log6(motion.rotation, motion.translation, twist)
-        np.testing.assert_allclose(twist, pin.log6(motion).vector, atol=1e-12)
+        np.testing.assert_allclose(chain.log6(motion.rotation, motion.translation), pin.log6(motion).vector,
+                                   atol=1e-12)
 
 
 def test_log3_is_exact_near_the_half_turn_and_the_identity():
     rng = np.random.default_rng(6)
-    out = np.empty(3)
     for angle in (0.0, 1e-12, 1e-6, 1.0, np.pi - 1e-6, np.pi - 1e-12, np.pi):
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
-        chain.log3(pin.exp3(angle * axis), out)
+        out = np.array(chain.log3(pin.exp3(angle * axis)))
         # The half turn has two rotation vectors, ±π·axis.
         assert min(np.abs(out - angle * axis).max(), np.abs(out + angle * axis).max()) <= 1e-9
 

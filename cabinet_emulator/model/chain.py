@@ -77,27 +77,62 @@ def tool_array(alignment, rotation, translation) -> np.ndarray:
                            alignment.T @ np.asarray(translation, dtype=np.float64)])
 
 
+# Kernels write into arrays the caller owns and keep 3-vectors in tuples: an array allocated
+# inside a compiled function costs as much as a short kernel's arithmetic, tuples cost nothing.
+
 @jit
-def local_rotations(chain, q):
-    """(n, 3, 3): each joint's frame in its parent's, placement · Rz(q_i)."""
-    n = q.shape[0]
-    local = np.empty((n, 3, 3))
-    for i in range(n):
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@jit
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@jit
+def _turn(R, v):
+    """R·v for a 3×3 array R."""
+    return (R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2], R[1, 0] * v[0] + R[1, 1] * v[1] + R[1, 2] * v[2],
+            R[2, 0] * v[0] + R[2, 1] * v[1] + R[2, 2] * v[2])
+
+
+@jit
+def _turn_back(R, v):
+    """Rᵀ·v for a 3×3 array R."""
+    return (R[0, 0] * v[0] + R[1, 0] * v[1] + R[2, 0] * v[2], R[0, 1] * v[0] + R[1, 1] * v[1] + R[2, 1] * v[2],
+            R[0, 2] * v[0] + R[1, 2] * v[1] + R[2, 2] * v[2])
+
+
+@jit
+def _row3(array, i, start):
+    return (array[i, start], array[i, start + 1], array[i, start + 2])
+
+
+@jit
+def _inertia_times(chain, i, v):
+    k = _INERTIA
+    return (chain[i, k] * v[0] + chain[i, k + 1] * v[1] + chain[i, k + 2] * v[2],
+            chain[i, k + 3] * v[0] + chain[i, k + 4] * v[1] + chain[i, k + 5] * v[2],
+            chain[i, k + 6] * v[0] + chain[i, k + 7] * v[1] + chain[i, k + 8] * v[2])
+
+
+@jit
+def local_rotations(chain, q, local):
+    """Each joint's frame in its parent's, placement · Rz(q_i), into ``local`` (n, 3, 3)."""
+    for i in range(q.shape[0]):
         c, s = math.cos(q[i]), math.sin(q[i])
         for r in range(3):
             a, b = chain[i, 3 * r], chain[i, 3 * r + 1]
             local[i, r, 0] = c * a + s * b
             local[i, r, 1] = c * b - s * a
             local[i, r, 2] = chain[i, 3 * r + 2]
-    return local
 
 
 @jit
-def forward(chain, tool, local):
+def forward(chain, tool, local, rotations, origins):
     """World rotations (n + 1, 3, 3) and origins (n + 1, 3) of the joint frames, the TCP last."""
     n = local.shape[0]
-    rotations = np.empty((n + 1, 3, 3))
-    origins = np.empty((n + 1, 3))
     for i in range(n + 1):
         for r in range(3):
             for c in range(3):
@@ -109,20 +144,20 @@ def forward(chain, tool, local):
                 else:
                     rotations[n, r, c] = (rotations[n - 1, r, 0] * tool[c] + rotations[n - 1, r, 1] * tool[3 + c]
                                           + rotations[n - 1, r, 2] * tool[6 + c])
-            if i == 0:
+        if i == 0:
+            for r in range(3):
                 origins[0, r] = chain[0, _TRANSLATION + r]
-            else:
-                offset = tool[9:12] if i == n else chain[i, _TRANSLATION:_TRANSLATION + 3]
-                origins[i, r] = origins[i - 1, r] + (rotations[i - 1, r, 0] * offset[0] + rotations[i - 1, r, 1] * offset[1]
-                                                     + rotations[i - 1, r, 2] * offset[2])
-    return rotations, origins
+        else:
+            offset = (tool[9], tool[10], tool[11]) if i == n else _row3(chain, i, _TRANSLATION)
+            moved = _turn(rotations[i - 1], offset)
+            for r in range(3):
+                origins[i, r] = origins[i - 1, r] + moved[r]
 
 
 @jit
-def jacobian(rotations, origins):
-    """(6, n) Jacobian of the TCP (the last frame of ``forward``), LOCAL_WORLD_ALIGNED."""
+def jacobian(rotations, origins, J):
+    """The (6, n) Jacobian of the TCP (the last frame of ``forward``), LOCAL_WORLD_ALIGNED."""
     n = rotations.shape[0] - 1
-    J = np.empty((6, n))
     for j in range(n):
         zx, zy, zz = rotations[j, 0, 2], rotations[j, 1, 2], rotations[j, 2, 2]
         dx, dy, dz = origins[n, 0] - origins[j, 0], origins[n, 1] - origins[j, 1], origins[n, 2] - origins[j, 2]
@@ -130,124 +165,76 @@ def jacobian(rotations, origins):
         J[1, j] = zz * dx - zx * dz
         J[2, j] = zx * dy - zy * dx
         J[3, j], J[4, j], J[5, j] = zx, zy, zz
-    return J
 
 
 @jit
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-
-
-@jit
-def rnea(chain, local, qd, qdd):
-    """Inverse dynamics τ = M(q)·q̈ + C(q, q̇)·q̇ + g(q) (Newton-Euler in the links' frames)."""
+def rnea(chain, local, qd, qdd, tau, links):
+    """Inverse dynamics τ = M(q)·q̈ + C(q, q̇)·q̇ + g(q) into ``tau``: Newton-Euler in the links'
+    frames, ``links`` (n, 6) holding each link's force and moment."""
     n = qd.shape[0]
-    forces = np.empty((n, 3))
-    moments = np.empty((n, 3))
-    w = np.zeros(3)            # angular velocity, acceleration and the origin's linear acceleration
-    dw = np.zeros(3)           # of the parent, in the parent's frame: the base accelerates upwards
-    a = np.array([0.0, 0.0, GRAVITY])   # instead of gravity pulling down
-    t1, t2, t3 = np.empty(3), np.empty(3), np.empty(3)
-    ap, wi, dwi = np.empty(3), np.empty(3), np.empty(3)
+    # The parent's angular velocity and acceleration and its origin's acceleration, in its frame:
+    # the base accelerates upwards instead of gravity pulling down.
+    w, dw, a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, GRAVITY)
     for i in range(n):
-        p = chain[i, _TRANSLATION:_TRANSLATION + 3]
-        # the origin's acceleration in the parent's frame: a + dw × p + w × (w × p)
-        _cross(dw, p, t1)
-        _cross(w, p, t2)
-        _cross(w, t2, t3)
+        p = _row3(chain, i, _TRANSLATION)
+        R = local[i]
+        a = _turn_back(R, _add(_add(a, _cross(dw, p)), _cross(w, _cross(w, p))))
+        w_in, dw_in = _turn_back(R, w), _turn_back(R, dw)
+        # ω_i = Rᵀω + q̇·z, α_i = Rᵀα + q̈·z + (Rᵀω) × q̇·z
+        w = (w_in[0], w_in[1], w_in[2] + qd[i])
+        dw = (dw_in[0] + w_in[1] * qd[i], dw_in[1] - w_in[0] * qd[i], dw_in[2] + qdd[i])
+        com, mass = _row3(chain, i, _COM), chain[i, _MASS]
+        acceleration = _add(_add(a, _cross(dw, com)), _cross(w, _cross(w, com)))
+        force = (mass * acceleration[0], mass * acceleration[1], mass * acceleration[2])
+        moment = _add(_add(_inertia_times(chain, i, dw), _cross(w, _inertia_times(chain, i, w))), _cross(com, force))
         for r in range(3):
-            ap[r] = a[r] + t1[r] + t3[r]
-        for c in range(3):     # into this link's frame (local rotation transposed)
-            a[c] = local[i, 0, c] * ap[0] + local[i, 1, c] * ap[1] + local[i, 2, c] * ap[2]
-            wi[c] = local[i, 0, c] * w[0] + local[i, 1, c] * w[1] + local[i, 2, c] * w[2]
-            dwi[c] = local[i, 0, c] * dw[0] + local[i, 1, c] * dw[1] + local[i, 2, c] * dw[2]
-        # ω_i = Rᵀω + q̇ z, α_i = Rᵀα + q̈ z + (Rᵀω) × q̇ z
-        dwi[0] += wi[1] * qd[i]
-        dwi[1] -= wi[0] * qd[i]
-        dwi[2] += qdd[i]
-        wi[2] += qd[i]
-        for r in range(3):
-            w[r], dw[r] = wi[r], dwi[r]
-        com = chain[i, _COM:_COM + 3]
-        mass = chain[i, _MASS]
-        _cross(dw, com, t1)
-        _cross(w, com, t2)
-        _cross(w, t2, t3)
-        for r in range(3):
-            forces[i, r] = mass * (a[r] + t1[r] + t3[r])
-        for r in range(3):     # I·α and I·ω about the centre of mass
-            t1[r] = (chain[i, _INERTIA + 3 * r] * dw[0] + chain[i, _INERTIA + 3 * r + 1] * dw[1]
-                     + chain[i, _INERTIA + 3 * r + 2] * dw[2])
-            t2[r] = (chain[i, _INERTIA + 3 * r] * w[0] + chain[i, _INERTIA + 3 * r + 1] * w[1]
-                     + chain[i, _INERTIA + 3 * r + 2] * w[2])
-        _cross(w, t2, t3)
-        _cross(com, forces[i], t2)
-        for r in range(3):
-            moments[i, r] = t1[r] + t3[r] + t2[r]
-    tau = np.empty(n)
+            links[i, r], links[i, 3 + r] = force[r], moment[r]
     for i in range(n - 1, -1, -1):
-        if i < n - 1:          # add the child's force and moment, carried into this frame
-            p = chain[i + 1, _TRANSLATION:_TRANSLATION + 3]
+        if i < n - 1:          # the child's force and moment, carried into this frame
+            R = local[i + 1]
+            force = _turn(R, _row3(links, i + 1, 0))
+            moment = _add(_turn(R, _row3(links, i + 1, 3)), _cross(_row3(chain, i + 1, _TRANSLATION), force))
             for r in range(3):
-                t1[r] = (local[i + 1, r, 0] * forces[i + 1, 0] + local[i + 1, r, 1] * forces[i + 1, 1]
-                         + local[i + 1, r, 2] * forces[i + 1, 2])
-                t2[r] = (local[i + 1, r, 0] * moments[i + 1, 0] + local[i + 1, r, 1] * moments[i + 1, 1]
-                         + local[i + 1, r, 2] * moments[i + 1, 2])
-            _cross(p, t1, t3)
-            for r in range(3):
-                forces[i, r] += t1[r]
-                moments[i, r] += t2[r] + t3[r]
-        tau[i] = moments[i, 2] + chain[i, _ARMATURE] * qdd[i]
-    return tau
+                links[i, r] += force[r]
+                links[i, 3 + r] += moment[r]
+        tau[i] = links[i, 5] + chain[i, _ARMATURE] * qdd[i]
 
 
 @jit
-def mass_matrix(chain, rotations, origins):
-    """M(q) (n, n), symmetric, armature on the diagonal: Σ over links of the centre-of-mass
-    Jacobians' mass and inertia terms, in the base frame."""
+def mass_matrix(chain, rotations, origins, M, jacobians):
+    """M(q) (n, n) into ``M``, symmetric, armature on the diagonal: Σ over links of the centre of
+    mass Jacobians' mass and inertia terms, in the base frame (``jacobians``: (3, n) scratch)."""
     n = rotations.shape[0] - 1
-    M = np.zeros((n, n))
-    jv = np.empty((3, n))
-    jw = np.empty((3, n))
-    com = np.empty(3)
-    inertia = np.empty((3, 3))
+    for j in range(n):
+        for k in range(n):
+            M[j, k] = 0.0
     for i in range(n):
         R = rotations[i]
-        for r in range(3):
-            com[r] = origins[i, r] + R[r, 0] * chain[i, _COM] + R[r, 1] * chain[i, _COM + 1] + R[r, 2] * chain[i, _COM + 2]
-        for r in range(3):     # R·I·Rᵀ
-            for c in range(3):
-                total = 0.0
-                for k in range(3):
-                    for m in range(3):
-                        total += R[r, k] * chain[i, _INERTIA + 3 * k + m] * R[c, m]
-                inertia[r, c] = total
-        for j in range(i + 1):
-            zx, zy, zz = rotations[j, 0, 2], rotations[j, 1, 2], rotations[j, 2, 2]
-            dx, dy, dz = com[0] - origins[j, 0], com[1] - origins[j, 1], com[2] - origins[j, 2]
-            jv[0, j], jv[1, j], jv[2, j] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
-            jw[0, j], jw[1, j], jw[2, j] = zx, zy, zz
+        com = _add(_row3(origins, i, 0), _turn(R, _row3(chain, i, _COM)))
         mass = chain[i, _MASS]
         for j in range(i + 1):
+            z = (rotations[j, 0, 2], rotations[j, 1, 2], rotations[j, 2, 2])
+            v = _cross(z, (com[0] - origins[j, 0], com[1] - origins[j, 1], com[2] - origins[j, 2]))
+            for r in range(3):
+                jacobians[r, j] = v[r]
+        for j in range(i + 1):
+            # The inertia term zⱼᵀ·(R·I·Rᵀ)·z_k, with z in the link's frame.
+            zj = _turn_back(R, (rotations[j, 0, 2], rotations[j, 1, 2], rotations[j, 2, 2]))
+            izj = _inertia_times(chain, i, zj)
             for k in range(j + 1):
-                value = mass * (jv[0, j] * jv[0, k] + jv[1, j] * jv[1, k] + jv[2, j] * jv[2, k])
-                for r in range(3):
-                    value += jw[r, j] * (inertia[r, 0] * jw[0, k] + inertia[r, 1] * jw[1, k] + inertia[r, 2] * jw[2, k])
-                M[j, k] += value
+                zk = _turn_back(R, (rotations[k, 0, 2], rotations[k, 1, 2], rotations[k, 2, 2]))
+                M[j, k] += mass * (jacobians[0, j] * jacobians[0, k] + jacobians[1, j] * jacobians[1, k]
+                                   + jacobians[2, j] * jacobians[2, k]) + izj[0] * zk[0] + izj[1] * zk[1] + izj[2] * zk[2]
     for j in range(n):
         M[j, j] += chain[j, _ARMATURE]
         for k in range(j):
             M[k, j] = M[j, k]
-    return M
 
 
 @jit
-def spd_inverse(A):
-    """The inverse of a symmetric positive-definite matrix, by Cholesky factorisation."""
+def cholesky(A, L):
+    """The lower factor L of a symmetric positive-definite A = L·Lᵀ, into ``L``."""
     n = A.shape[0]
-    L = np.zeros((n, n))
     for j in range(n):
         total = A[j, j]
         for k in range(j):
@@ -258,27 +245,36 @@ def spd_inverse(A):
             for k in range(j):
                 total -= L[i, k] * L[j, k]
             L[i, j] = total / L[j, j]
+        for i in range(j):
+            L[i, j] = 0.0
+
+
+@jit
+def spd_inverse(A, inverse, work):
+    """The inverse of a symmetric positive-definite matrix into ``inverse`` (``work``: (2, n, n))."""
+    n = A.shape[0]
+    L, Linv = work[0], work[1]
+    cholesky(A, L)
     # L⁻¹ by forward substitution, then A⁻¹ = L⁻ᵀ·L⁻¹.
-    Linv = np.zeros((n, n))
     for j in range(n):
+        for i in range(j):
+            Linv[i, j] = 0.0
         Linv[j, j] = 1.0 / L[j, j]
         for i in range(j + 1, n):
             total = 0.0
             for k in range(j, i):
                 total -= L[i, k] * Linv[k, j]
             Linv[i, j] = total / L[i, i]
-    inverse = np.empty((n, n))
     for i in range(n):
         for j in range(i + 1):
             total = 0.0
             for k in range(i, n):
                 total += Linv[k, i] * Linv[k, j]
             inverse[i, j] = inverse[j, i] = total
-    return inverse
 
 
 @jit
-def log3(R, out):
+def log3(R):
     """The rotation vector of R (angle in [0, π]), from its quaternion: robust near 0 and π."""
     trace = R[0, 0] + R[1, 1] + R[2, 2]
     # Shepperd: the largest of w, x, y, z first, for precision.
@@ -302,27 +298,17 @@ def log3(R, out):
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
     if s < 1e-300:
-        out[0] = out[1] = out[2] = 0.0
-        return
+        return (0.0, 0.0, 0.0)
     scale = 2.0 * math.atan2(s, w) / s
-    out[0], out[1], out[2] = scale * x, scale * y, scale * z
+    return (scale * x, scale * y, scale * z)
 
 
 @jit
 def spd_solve(A, b):
     """x with A·x = b for a symmetric positive-definite A (Cholesky)."""
     n = A.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        total = A[j, j]
-        for k in range(j):
-            total -= L[j, k] * L[j, k]
-        L[j, j] = math.sqrt(total)
-        for i in range(j + 1, n):
-            total = A[i, j]
-            for k in range(j):
-                total -= L[i, k] * L[j, k]
-            L[i, j] = total / L[j, j]
+    L = np.empty((n, n))
+    cholesky(A, L)
     y = np.empty(n)
     for i in range(n):
         total = b[i]
@@ -339,11 +325,10 @@ def spd_solve(A, b):
 
 
 @jit
-def log6(R, p, out):
+def log6(R, p):
     """The twist (linear, angular) of the rigid motion (R, p), as Pinocchio's log6:
     ω = log3(R), v = V(ω)⁻¹·p with V⁻¹ = I − ½[ω] + β·[ω]², β = (1 − (θ/2)·cot(θ/2))/θ²."""
-    w = out[3:]
-    log3(R, w)
+    w = log3(R)
     theta2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
     if theta2 < 1e-6:
         beta = 1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
@@ -352,10 +337,10 @@ def log6(R, p, out):
         beta = (1.0 - half * math.cos(half) / math.sin(half)) / theta2
     # [ω]²·p = ω·(ω·p) − θ²·p
     wp = w[0] * p[0] + w[1] * p[1] + w[2] * p[2]
-    cross = np.empty(3)
-    _cross(w, p, cross)
-    for r in range(3):
-        out[r] = p[r] - 0.5 * cross[r] + beta * (w[r] * wp - theta2 * p[r])
+    cross = _cross(w, p)
+    return (p[0] - 0.5 * cross[0] + beta * (w[0] * wp - theta2 * p[0]),
+            p[1] - 0.5 * cross[1] + beta * (w[1] * wp - theta2 * p[1]),
+            p[2] - 0.5 * cross[2] + beta * (w[2] * wp - theta2 * p[2]), w[0], w[1], w[2])
 
 
 @jit
@@ -364,35 +349,35 @@ def ik(chain, tool, target_rotation, target_position, q_seed, q_min, q_max, tol_
     """Damped least squares toward the TCP pose (see RobotModel.ik): (q, iterations, converged)."""
     n = q_seed.shape[0]
     q = np.minimum(np.maximum(q_seed, q_min), q_max)
-    twist, offset = np.empty(6), np.empty(3)
-    relative = np.empty((3, 3))
-    J = np.empty((6, n))
-    A = np.empty((6, 6))
+    local, rotations, origins = np.empty((n, 3, 3)), np.empty((n + 1, 3, 3)), np.empty((n + 1, 3))
+    relative, world, J, A = np.empty((3, 3)), np.empty((6, n)), np.empty((6, n)), np.empty((6, 6))
+    twist, dq = np.empty(6), np.empty(n)
     for iteration in range(max_iterations + 1):
-        rotations, origins = forward(chain, tool, local_rotations(chain, q))
+        local_rotations(chain, q, local)
+        forward(chain, tool, local, rotations, origins)
         R, p = rotations[n], origins[n]
         # T_current⁻¹·T_target = (Rᵀ·R_t, Rᵀ·(p_t − p))
+        offset = _turn_back(R, (target_position[0] - p[0], target_position[1] - p[1], target_position[2] - p[2]))
         for r in range(3):
-            offset[r] = (R[0, r] * (target_position[0] - p[0]) + R[1, r] * (target_position[1] - p[1])
-                         + R[2, r] * (target_position[2] - p[2]))
             for c in range(3):
                 relative[r, c] = R[0, r] * target_rotation[0, c] + R[1, r] * target_rotation[1, c] \
                     + R[2, r] * target_rotation[2, c]
-        log6(relative, offset, twist)
+        error = log6(relative, offset)
+        for r in range(6):
+            twist[r] = error[r]
         ep2 = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2]
-        er2 = twist[3] * twist[3] + twist[4] * twist[4] + twist[5] * twist[5]
+        er2 = error[3] * error[3] + error[4] * error[4] + error[5] * error[5]
         if ep2 <= tol_p2 and er2 <= tol_r2:
             return q, iteration, True
         if iteration == max_iterations:
             break
-        world = jacobian(rotations, origins)
+        jacobian(rotations, origins, world)
         for j in range(n):     # the TCP's LOCAL Jacobian: both halves in the TCP frame
-            for r in range(3):
-                if locked[j]:   # a locked joint takes no part in the step
-                    J[r, j] = J[3 + r, j] = 0.0
-                else:
-                    J[r, j] = R[0, r] * world[0, j] + R[1, r] * world[1, j] + R[2, r] * world[2, j]
-                    J[3 + r, j] = R[0, r] * world[3, j] + R[1, r] * world[4, j] + R[2, r] * world[5, j]
+            linear = _turn_back(R, (world[0, j], world[1, j], world[2, j]))
+            angular = _turn_back(R, (world[3, j], world[4, j], world[5, j]))
+            for r in range(3):  # a locked joint takes no part in the step
+                J[r, j] = 0.0 if locked[j] else linear[r]
+                J[3 + r, j] = 0.0 if locked[j] else angular[r]
         # Error-proportional damping (Levenberg-Marquardt after Sugihara 2011) plus a small floor
         # that bounds steps near singularities.
         damping = 1e-10 + 0.1 * (ep2 + er2)
@@ -404,7 +389,6 @@ def ik(chain, tool, target_rotation, target_position, q_seed, q_min, q_max, tol_
                 A[r, c] = total + (damping if r == c else 0.0)
         y = spd_solve(A, twist)
         step = 0.0
-        dq = np.empty(n)
         for j in range(n):
             total = 0.0
             for r in range(6):
@@ -415,3 +399,20 @@ def ik(chain, tool, target_rotation, target_position, q_seed, q_min, q_max, tol_
         for j in range(n):
             q[j] = min(max(q[j] + dq[j] * scale, q_min[j]), q_max[j])
     return q, max_iterations, False
+
+
+def kinematics_size(n: int) -> int:
+    """How many values ``kinematics_views`` carves out of a scratch array, for n joints."""
+    return 9 * n + 9 * (n + 1) + 3 * (n + 1) + 6 * n + 6 * n
+
+
+@jit
+def kinematics_views(work, n):
+    """(local, rotations, origins, jacobian, links): the arrays of one kinematics and dynamics
+    pass as views of the scratch array ``work`` (a caller's, allocated once)."""
+    a = 9 * n
+    b = a + 9 * (n + 1)
+    c = b + 3 * (n + 1)
+    d = c + 6 * n
+    return (work[:a].reshape((n, 3, 3)), work[a:b].reshape((n + 1, 3, 3)), work[b:c].reshape((n + 1, 3)),
+            work[c:d].reshape((6, n)), work[d:d + 6 * n].reshape((n, 6)))
