@@ -17,6 +17,7 @@ import numpy as np
 from libiiwa.transforms import rotation_angle
 
 from .control import PositionController
+from .jit import jit
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
@@ -294,16 +295,18 @@ class Arm:
         self.reference = reference
         world, controller = self.world, self.controller
         controller.time = world.time
-        world.step(controller.torque(reference, world.q, world.qd))
+        world.step(controller.torque(reference, world.position, world.velocity))
         if controller.violation is not None:
             violation, controller.violation = controller.violation, None
             if self.motion_active and self._breakable or self.servo_active:
                 self.failed = True
                 self._fail(violation)
         if self._breakable and self._motion is not None and self.monitors:
-            if any(monitor(self) for monitor in self.monitors):
-                self.broken = True
-                self.stop()
+            for monitor in self.monitors:
+                if monitor(self):
+                    self.broken = True
+                    self.stop()
+                    break
         self._supervise()
 
     def _supervise(self) -> None:
@@ -316,18 +319,11 @@ class Arm:
                 self._safety_braking = False
                 self.reference = JointReference.at_rest(self.world.q)
             return
-        world = self.world
+        world, dt = self.world, self.dt
         qd, qdd = world.velocity, world.acceleration
-        # Bounds over all joints first, in Python floats (cheaper than numpy for 7 values): on this
-        # tick's and the next's speed, and on how much faster than commanded a joint may be. Below
-        # the lowest thresholds nothing needs a closer look (a planned motion lags by ~1e-4 rad/s).
-        dt = self.dt
+        if not _near_speed_limit(qd, qdd, self.reference.qd, dt, self._safe_speed_min, self._speed_reserve_min):
+            return
         speeds, accelerations = qd.tolist(), qdd.tolist()
-        next_change = max(map(abs, accelerations)) * dt
-        if max(map(abs, speeds)) + next_change <= self._safe_speed_min:
-            return
-        if max(map(abs, (qd - self.reference.qd).tolist())) + next_change <= self._speed_reserve_min:
-            return
         for joint, (v, a, commanded, safe, reserve) in enumerate(zip(
                 speeds, accelerations, self.reference.qd.tolist(), self._safe_speed_list, self._speed_reserve_list)):
             speed = max(abs(v), abs(v + a * dt))
@@ -391,6 +387,21 @@ class Arm:
         self.stop()
         if self.on_motion_error is not None:
             self.on_motion_error(message)
+
+
+@jit
+def _near_speed_limit(qd, qdd, commanded, dt, safe_speed, reserve):
+    """Bounds over all joints first: on this tick's and the next's speed, and on how much faster
+    than commanded a joint may be. Below the lowest thresholds nothing needs a closer look (a
+    planned motion lags by ~1e-4 rad/s)."""
+    change = 0.0
+    for i in range(qd.shape[0]):
+        change = max(change, abs(qdd[i]) * dt)
+    fastest = excess = 0.0
+    for i in range(qd.shape[0]):
+        fastest = max(fastest, abs(qd[i]))
+        excess = max(excess, abs(qd[i] - commanded[i]))
+    return fastest + change > safe_speed and excess + change > reserve
 
 
 _ZEROS = np.zeros(7)

@@ -24,6 +24,8 @@ import numpy as np
 
 from cabinet_emulator.model import RobotModel
 
+from .jit import jit
+
 __all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
 
 _log = logging.getLogger("cabinet_emulator.world")
@@ -118,6 +120,13 @@ mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 
 # ------------------------------------------------------------------------------------- world
+@jit
+def _saturate(velocity, limit):
+    """Clip each joint's speed to its limit, in place."""
+    for i in range(velocity.shape[0]):
+        velocity[i] = min(max(velocity[i], -limit[i]), limit[i])
+
+
 def _block(indices) -> slice:
     """The robot's contiguous rows of a MuJoCo array (the URDF is loaded first, so it owns the
     leading ones); a slice gives views that need no copy per access."""
@@ -184,7 +193,6 @@ class World:
         self._tool_side = {b for b in range(m.nbody) if _carried_by(m, b, link_7)}
         self._tau_max = model.tau_max.copy()
         self._v_max = model.v_max.copy()
-        self._slowest_limit = float(self._v_max.min())
         self._bind_views()
 
         self._pushes: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
@@ -212,12 +220,15 @@ class World:
         self._qpos_view = d.qpos[self._qadr]
         self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
         self._ctrl_view = d.ctrl[self._act]
+        self.position = d.qpos[self._qadr]
         self.velocity = d.qvel[self._dof]
         self.acceleration = d.qacc[self._dof]
-        self.velocity.flags.writeable = self.acceleration.flags.writeable = False
+        for view in (self.position, self.velocity, self.acceleration):
+            view.flags.writeable = False
 
     # --------------------------------------------------------------------------- state
-    #: Live read-only views of qd and qdd, for checks within a tick (they change with every step).
+    #: Live read-only views of q, qd and qdd, for use within a tick (they change with every step).
+    position: np.ndarray
     velocity: np.ndarray
     acceleration: np.ndarray
 
@@ -270,11 +281,8 @@ class World:
         mujoco.mj_step2(m, d)
         self._record_contact_torque()
         # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
-        # safety supervision stops the arm before this last resort is reached. (In Python floats:
-        # for 7 values that is cheaper than three numpy calls.)
-        qvel = self._qvel_view
-        if max(map(abs, qvel.tolist())) > self._slowest_limit:
-            np.clip(qvel, -self._v_max, self._v_max, out=qvel)
+        # safety supervision stops the arm before this last resort is reached.
+        _saturate(self._qvel_view, self._v_max)
 
     def _apply_pushes(self) -> None:
         d = self.mj_data

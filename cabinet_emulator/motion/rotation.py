@@ -25,8 +25,8 @@ def _rotation_vector(r: np.ndarray) -> np.ndarray:
 
 
 @jit
-def exp_with_rate(r, r_rate, rotation, angular_velocity):
-    """exp(r) into ``rotation`` and the spatial angular velocity J_l(r)·ṙ into ``angular_velocity``
+def exp_with_rate(r, r_rate, start, rotation, angular_velocity):
+    """exp(r)·start into ``rotation`` and the spatial angular velocity J_l(r)·ṙ into ``angular_velocity``
     (J_l(r) = I + (1 − cos θ)/θ²·[r] + (θ − sin θ)/θ³·[r]², θ = |r|; series below 1e-3 rad, where
     the closed forms lose digits)."""
     theta2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
@@ -43,11 +43,12 @@ def exp_with_rate(r, r_rate, rotation, angular_velocity):
     x, y, z = r[0], r[1], r[2]
     # [r] and [r]² = r·rᵀ − θ²·I
     k = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
-    for i in range(3):
+    for i in range(3):     # row i of exp(r) = I + a·[r] + b·[r]², then times start
+        e0 = (1.0 if i == 0 else 0.0) + a * k[i][0] + b * (r[i] * r[0] - (theta2 if i == 0 else 0.0))
+        e1 = (1.0 if i == 1 else 0.0) + a * k[i][1] + b * (r[i] * r[1] - (theta2 if i == 1 else 0.0))
+        e2 = (1.0 if i == 2 else 0.0) + a * k[i][2] + b * (r[i] * r[2] - (theta2 if i == 2 else 0.0))
         for j in range(3):
-            k2 = r[i] * r[j] - (theta2 if i == j else 0.0)
-            identity = 1.0 if i == j else 0.0
-            rotation[i, j] = identity + a * k[i][j] + b * k2
+            rotation[i, j] = e0 * start[0, j] + e1 * start[1, j] + e2 * start[2, j]
     for i in range(3):
         total = r_rate[i]
         for j in range(3):

@@ -110,10 +110,10 @@ class CartesianServo:
         return r
 
     def _reference(self, x, xd) -> CartesianReference:
-        x, xd = np.array(x), np.array(xd)
+        state = np.array((x, xd))
         rotation, angular_velocity = np.empty((3, 3)), np.empty(3)
-        exp_with_rate(x[3:], xd[3:], rotation, angular_velocity)
-        return CartesianReference(x[:3], rotation.dot(self.start_rotation), xd[:3], angular_velocity)
+        exp_with_rate(state[0, 3:], state[1, 3:], self.start_rotation, rotation, angular_velocity)
+        return CartesianReference(state[0, :3], rotation, state[1, :3], angular_velocity)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
