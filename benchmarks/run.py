@@ -7,9 +7,10 @@
    loopback echo of the same frame sizes in another process (the floor, benchmarks/echo.py), in
    alternating blocks; pinned with the peers on another core, and all on one core.
 2. Servo streaming: a 1 kHz loop of joint targets in the servo interface against the daemon.
-3. Simulation speed: real-time factor with the fast clock, free-space PTP in position control (2.5 s
-   segments, and back to back) and Cartesian impedance with the peg in the slot; five rounds each,
-   median and range.
+3. Simulation speed (manual clock): a control tick's cost ÷ a bare mj_step of the same model from
+   the same states (benchmarks/scenarios.py's PhysicsBaseline), beside the absolute real-time
+   factor: free-space PTP in position control (2.5 s segments, and back to back) and the Cartesian
+   impedance servo with the peg in the slot; five rounds each, median and range.
 4. Start-up and footprint: client import time, daemon ready-to-accept time, daemon RSS.
 """
 
@@ -157,27 +158,29 @@ def bench_servo(seconds: float):
     return cycles / elapsed, late / cycles
 
 
-def _ptps(seconds: float, back_to_back: bool) -> float:
+def _ptps(seconds: float, back_to_back: bool):
     """Two PTPs in turn, each given 2.5 s (0.74 s of motion, then holding still) or, back to back,
     commanded when the last one ends (every tick in motion)."""
-    from scenarios import ptp_cabinet, ptp_segment
+    from scenarios import PhysicsBaseline, ptp_cabinet, ptp_segment
 
     cabinet = ptp_cabinet()
+    baseline = PhysicsBaseline(cabinet)
     start, simulated, index = time.perf_counter(), 0.0, 0
     while simulated < seconds:
-        simulated += ptp_segment(cabinet, index, None if back_to_back else 2.5)
+        simulated += ptp_segment(cabinet, index, None if back_to_back else 2.5, advance=baseline.advance)
         index += 1
-    return simulated / (time.perf_counter() - start)
+    return simulated, time.perf_counter() - start, baseline
 
 
-def _slot_servo(seconds: float) -> float:
-    from scenarios import slot_cabinet, slot_step
+def _slot_servo(seconds: float):
+    from scenarios import PhysicsBaseline, slot_cabinet, slot_step
 
     cabinet, rng = slot_cabinet(), np.random.default_rng(0)
+    baseline = PhysicsBaseline(cabinet)
     start, simulated = time.perf_counter(), 0.0
     while simulated < seconds:
-        simulated += slot_step(cabinet, rng)
-    return simulated / (time.perf_counter() - start)
+        simulated += slot_step(cabinet, rng, advance=baseline.advance)
+    return simulated, time.perf_counter() - start, baseline
 
 
 SIMULATIONS = {"ptp_position": lambda seconds: _ptps(seconds, back_to_back=False),
@@ -186,12 +189,24 @@ SIMULATIONS = {"ptp_position": lambda seconds: _ptps(seconds, back_to_back=False
 
 
 def bench_simulation(seconds: float, repeats: int = 5):
-    """Real-time factors, each measured `repeats` times round-robin: (median, lowest, highest)."""
-    samples = {name: [] for name in SIMULATIONS}
+    """Per scenario, each measured `repeats` times round-robin, (median, lowest, highest) of the
+    real-time factor and of the tick's cost ÷ a bare mj_step of the same model from the same states
+    (timed right after each round, so both see the same machine)."""
+    factors = {name: [] for name in SIMULATIONS}
+    ratios = {name: [] for name in SIMULATIONS}
+    bare_factors = {name: [] for name in SIMULATIONS}
     for _ in range(repeats):
         for name, simulate in SIMULATIONS.items():
-            samples[name].append(simulate(seconds / repeats))
-    return {name: (float(np.median(values)), min(values), max(values)) for name, values in samples.items()}
+            simulated, elapsed, baseline = simulate(seconds / repeats)
+            tick = elapsed / round(simulated / baseline.model.opt.timestep)
+            bare = baseline.seconds_per_step()
+            factors[name].append(simulated / elapsed)
+            ratios[name].append(tick / bare)
+            bare_factors[name].append(baseline.model.opt.timestep / bare)
+
+    def summary(values):
+        return float(np.median(values)), min(values), max(values)
+    return {name: (summary(factors[name]), summary(ratios[name]), summary(bare_factors[name])) for name in SIMULATIONS}
 
 
 def bench_startup():
@@ -231,14 +246,16 @@ def main() -> None:
     rows.append(("servo cycles later than 2 ms", f"{100 * late:.2f} %", "", "target < 1 %"))
     sim = bench_simulation(5.0 if args.quick else 20.0)
 
-    def factor(name):
-        median, low, high = sim[name]
-        return f"{median:.1f}× ({low:.0f}–{high:.0f}×)"
-    rows.append(("real-time factor, PTP, position", factor("ptp_position"), "wall clock = 1×", "target ≥ 50×"))
-    rows.append(("real-time factor, PTP back to back", factor("ptp_position_moving"), "wall clock = 1×",
-                 "every tick in motion"))
-    rows.append(("real-time factor, slot, Cartesian imp.", factor("slot_cartesian_impedance"),
-                 "wall clock = 1×", "target ≥ 20×"))
+    def factor(values, digits=0):
+        median, low, high = values
+        return f"{median:.{max(digits, 1)}f}× ({low:.{digits}f}–{high:.{digits}f}×)"
+    for name, title, target in (("ptp_position", "PTP, position", "≤ 2.0×"),
+                                ("ptp_position_moving", "PTP back to back", "every tick in motion"),
+                                ("slot_cartesian_impedance", "slot, Cartesian imp. servo", "≤ 2.2×")):
+        real_time, ratio, bare = sim[name]
+        rows.append((f"tick ÷ bare mj_step, {title}", factor(ratio, 2),
+                     f"bare mj_step {factor(bare)} real time", f"target {target}" if target[0] == "≤" else target))
+        rows.append((f"  real-time factor, {title}", factor(real_time), "wall clock = 1×", ""))
     import_time, bare, ready, rss = bench_startup()
     rows.append(("client import time", f"{import_time * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))
     rows.append(("daemon ready to accept", f"{ready * 1e3:.0f} ms", f"bare python start {bare * 1e3:.0f} ms", ""))

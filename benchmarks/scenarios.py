@@ -1,4 +1,5 @@
-"""The simulated workloads the benchmarks time (run.py) and count (instructions.py), defined once."""
+"""The simulated workloads the benchmarks time (run.py) and count (instructions.py), defined once,
+and the baseline they are measured against: bare MuJoCo steps of the same model from the same states."""
 
 from __future__ import annotations
 
@@ -6,6 +7,9 @@ import math
 import os
 import sys
 
+import time
+
+import mujoco
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -24,13 +28,14 @@ def ptp_cabinet() -> Cabinet:
     return Cabinet(clock="manual")
 
 
-def ptp_segment(cabinet: Cabinet, index: int, duration: float | None = None) -> float:
+def ptp_segment(cabinet: Cabinet, index: int, duration: float | None = None, advance=None) -> float:
     """Command the PTP to the target or home (alternately) and simulate ``duration`` seconds (None:
-    just the motion, so that the next one follows back to back); returns the simulated seconds."""
+    just the motion, so that the next one follows back to back); returns the simulated seconds.
+    ``advance(seconds)`` simulates (default: the cabinet's own)."""
     target = PTP_TARGET if index % 2 == 0 else cabinet.home
     cabinet.handle(command_frame(Command.JOINT_POSITION, *target))
     segment = cabinet.arm.motion_duration if duration is None else duration
-    cabinet.advance(segment)
+    (advance or cabinet.advance)(segment)
     return segment
 
 
@@ -46,11 +51,44 @@ def slot_cabinet() -> Cabinet:
     return cabinet
 
 
-def slot_step(cabinet: Cabinet, rng: np.random.Generator) -> float:
+def slot_step(cabinet: Cabinet, rng: np.random.Generator, advance=None) -> float:
     """One servo step of the study's extraction: 1 cm along Y plus U(−1, 1) cm on X and Z from
     the measured TCP, then 1/15 s of simulation; returns the simulated seconds."""
     tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
     step = [rng.uniform(-10, 10), 10.0, rng.uniform(-10, 10)]
     cabinet.handle(command_frame(Command.CARTESIAN_POSE, *(tcp + step), math.nan, math.nan, math.nan))
-    cabinet.advance(1 / SERVO_RATE)
+    (advance or cabinet.advance)(1 / SERVO_RATE)
     return 1 / SERVO_RATE
+
+
+class PhysicsBaseline:
+    """Records the plant's state every ``every`` ticks of a run (``advance`` replaces the cabinet's)
+    and times bare ``mj_step`` from each recorded state for the ticks that followed it, under the
+    torques last applied: what the physics alone costs for the same simulated time. A copy per
+    50 ticks costs the run well under 1 %."""
+
+    def __init__(self, cabinet: Cabinet, every: int = 50) -> None:
+        self.cabinet, self.every = cabinet, every
+        self.model = cabinet.world.mj_model
+        self.states: list[tuple[mujoco.MjData, int]] = []
+
+    def advance(self, seconds: float) -> None:
+        dt = self.cabinet.world.mj_model.opt.timestep
+        ticks = int(round(seconds / dt))
+        while ticks > 0:
+            chunk = min(self.every, ticks)
+            state = mujoco.MjData(self.model)
+            mujoco.mj_copyData(state, self.model, self.cabinet.world.mj_data)
+            self.states.append((state, chunk))
+            self.cabinet.advance(chunk * dt)
+            ticks -= chunk
+
+    def seconds_per_step(self) -> float:
+        """Wall-clock seconds of one bare mj_step, over all recorded states (consumes them)."""
+        start, steps = time.perf_counter(), 0
+        for state, ticks in self.states:
+            mujoco.mj_step(self.model, state, ticks)
+            steps += ticks
+        elapsed = time.perf_counter() - start
+        self.states.clear()
+        return elapsed / max(steps, 1)

@@ -121,6 +121,25 @@ mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 # ------------------------------------------------------------------------------------- world
 @jit
+def _estimate(contact, push, pushed, start, estimate, gain, may_be_quiet):
+    """The external torque estimate of the arm's joints (from ``start`` in MuJoCo's dofs): contact
+    forces plus pushes, through a first-order low-pass of ``gain`` per step (1: the raw value).
+    A filtered estimate decays forever; below 1e-12 Nm it is zero, and with nothing touching the
+    arm (``may_be_quiet``) the world stops updating it: returns whether that is the case now."""
+    quiet = may_be_quiet
+    for i in range(estimate.shape[0]):
+        raw = contact[start + i] + push[start + i] if pushed else contact[start + i]
+        if gain == 1.0:
+            estimate[i] = raw
+        else:
+            estimate[i] += (raw - estimate[i]) * gain
+        quiet = quiet and abs(estimate[i]) <= 1e-12
+    if quiet:
+        estimate[:] = 0.0
+    return quiet
+
+
+@jit
 def _saturate(velocity, limit):
     """Clip each joint's speed to its limit, in place."""
     for i in range(velocity.shape[0]):
@@ -219,6 +238,7 @@ class World:
         d = self.mj_data
         self._qpos_view = d.qpos[self._qadr]
         self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
+        self._qfrc_constraint = d.qfrc_constraint
         self._ctrl_view = d.ctrl[self._act]
         self.position = d.qpos[self._qadr]
         self.velocity = d.qvel[self._dof]
@@ -297,30 +317,22 @@ class World:
         # Only contact rows of the constraint force: joint-limit (and any friction-loss) rows
         # are the robot's own mechanics, not the environment.
         m, d = self.mj_model, self.mj_data
-        if d.ncon == 0:
+        ncon = d.ncon
+        if ncon == 0:
             if not self._pushes and self._quiet:
                 return          # nothing touches the arm and the estimate has decayed to zero
             self._qfrc_contact[:] = 0.0
+            contact = self._qfrc_contact
         elif d.ne + d.nf + d.nl == 0:
-            self._qfrc_contact[:] = d.qfrc_constraint   # = Jᵀ·efc_force, every row a contact
+            contact = self._qfrc_constraint    # = Jᵀ·efc_force, every row a contact
         else:
             # Constraint rows come ordered equality, friction loss, limits, contacts.
             force = d.efc_force.copy()
             force[:d.ne + d.nf + d.nl] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
-        raw = self._qfrc_contact[self._dof]
-        if self._pushes_applied:
-            raw = raw + self._qfrc_push[self._dof]
-        if self._filter_gain == 1.0:
-            self._tau_ext[:] = raw
-        else:
-            change = raw - self._tau_ext
-            change *= self._filter_gain
-            self._tau_ext += change
-        # A filtered estimate decays forever; below 1e-12 Nm it is zero, and the quiet case is cheap.
-        self._quiet = d.ncon == 0 and not self._pushes and max(map(abs, self._tau_ext.tolist())) <= 1e-12
-        if self._quiet:
-            self._tau_ext[:] = 0.0
+            contact = self._qfrc_contact
+        self._quiet = _estimate(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
+                                self._filter_gain, ncon == 0 and not self._pushes)
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:

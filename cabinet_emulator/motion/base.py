@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Optional, Protocol
 
 import numpy as np
 
@@ -50,16 +50,17 @@ class DegeneratePath(MotionError, ValueError):
 
 # ------------------------------------------------------------------------------------ references
 
-@dataclass(frozen=True, slots=True)
-class JointReference:
+class JointReference(NamedTuple):
     """Joint position (rad), velocity (rad/s) and acceleration (rad/s²), arrays of shape (7,).
 
     ``cartesian`` optionally carries the TCP reference it was derived from, for controllers that
-    follow the TCP directly (then q may lag it by a few ticks and only sets the elbow's posture)."""
+    follow the TCP directly (then q may lag it by a few ticks and only sets the elbow's posture).
+    An immutable named tuple, not a frozen dataclass: one is made every control tick, and a
+    frozen dataclass takes three times as long to build."""
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
-    cartesian: CartesianReference | None = None
+    cartesian: Optional["CartesianReference"] = None
 
     @classmethod
     def at_rest(cls, q) -> JointReference:
@@ -70,8 +71,7 @@ class JointReference:
         return cls(*arrays)
 
 
-@dataclass(frozen=True, slots=True)
-class CartesianReference:
+class CartesianReference(NamedTuple):
     """TCP pose and twist in the base frame: position (3,) m, rotation (3, 3), linear velocity (3,)
     m/s of the TCP point, angular velocity (3,) rad/s — the LOCAL_WORLD_ALIGNED twist."""
     position: np.ndarray
