@@ -78,7 +78,7 @@ def _count(name: str, seconds: int, folder: str) -> int:
 def _warm(name: str) -> None:
     """One run outside callgrind first, so that numba's on-disk cache holds every compiled function
     the scenario calls: otherwise the first counted run would compile and the second load."""
-    subprocess.run([sys.executable, __file__, "--run", name, "1"], check=True, cwd=ROOT,
+    subprocess.run([sys.executable, __file__, "--run", name, "2"], check=True, cwd=ROOT,
                    env={**os.environ, "PYTHONHASHSEED": "0"})
 
 

@@ -16,7 +16,8 @@ from .model.chain import (
     _turn, _turn_back, forward, jacobian, kinematics_size, kinematics_views, local_rotations, log3, mass_matrix,
     rnea, spd_inverse,
 )
-from .settings import NO_LIMIT
+from .overlays import ForcePattern, pattern_force
+from .settings import NO_LIMIT, OverlaySettings
 
 __all__ = ["Controller", "PositionController", "JointImpedanceController", "CartesianImpedanceController"]
 
@@ -175,21 +176,21 @@ class CartesianImpedanceController(Controller):
 
     def torque(self, reference, q, qd):
         model, cartesian = self.model, reference.cartesian
-        overlay = _ZERO6
+        pattern, pattern_time = _NO_PATTERN, 0.0
         if self.pattern_start is not None and self.pattern is not None:
-            overlay = self.pattern.force(self.time - self.pattern_start)
+            pattern, pattern_time = self.pattern.parameters, self.time - self.pattern_start
         refresh = self._ticks_to_update <= 0
         if refresh:
             self._ticks_to_update = MODEL_UPDATE_TICKS
         self._ticks_to_update -= 1
         if cartesian is None:
             exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
-                                      False, _ZERO3, _EYE3, _ZERO3, _ZERO3, overlay, self._settings,
+                                      False, _ZERO3, _EYE3, _ZERO3, _ZERO3, pattern, pattern_time, self._settings,
                                       self._dynamics, refresh, self._work, self._out)
         else:
             exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
                                       True, cartesian.position, cartesian.rotation, cartesian.linear_velocity,
-                                      cartesian.angular_velocity, overlay, self._settings, self._dynamics,
+                                      cartesian.angular_velocity, pattern, pattern_time, self._settings, self._dynamics,
                                       refresh, self._work, self._out)
         if exceeded:
             # As checked in this order, the last one found names the violation.
@@ -233,7 +234,8 @@ def _to_tcp_frame(linear, angular, rotation):
 
 @jit
 def _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, has_target, target_position, target_rotation,
-                   target_linear_velocity, target_angular_velocity, overlay, settings, dynamics, refresh, work, out):
+                   target_linear_velocity, target_angular_velocity, pattern, pattern_time, settings, dynamics,
+                   refresh, work, out):
     """One tick of the Cartesian impedance law (see CartesianImpedanceController). Writes the
     torque, the TCP wrench and the pose error into ``out``; returns which DOFs exceeded the
     maximum force (bits 0-5), velocity (bits 6-11) and path deviation (bits 12-17)."""
@@ -275,6 +277,8 @@ def _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, has_target, targe
     # velocity and deviation limits.
     exceeded = 0
     position_limit = settings[6]
+    overlay = links[3]                # scratch until rnea: the overlay's force now
+    pattern_force(pattern, pattern_time, overlay)
     for i in range(6):
         push = _overlay_push(overlay[i], -error[i], position_limit[i])
         f = settings[0, i] * error[i] + dynamics[7, i] * rate[i] + settings[2, i] + push
@@ -366,6 +370,7 @@ def _refresh_dynamics(chain, rotations, origins, J, rotation, settings, dynamics
 
 
 _ZERO3 = np.zeros(3)
+_NO_PATTERN = ForcePattern(OverlaySettings()).parameters   # silent
 _ZERO6 = np.zeros(6)
 _EYE3 = np.eye(3)
 

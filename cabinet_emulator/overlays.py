@@ -15,13 +15,15 @@ import math
 
 import numpy as np
 
+from .jit import jit
 from .settings import OverlaySettings
 
 __all__ = ["ForcePattern"]
 
 
 class ForcePattern:
-    """The force signal of one overlay parameter set; ``force(t)`` is cheap (called every tick)."""
+    """The force signal of one overlay parameter set; ``force(t)`` is cheap (called every tick,
+    and computed inside the compiled Cartesian law from ``parameters``)."""
 
     def __init__(self, settings: OverlaySettings) -> None:
         s = settings
@@ -33,38 +35,57 @@ class ForcePattern:
         self.total_time = float(s.total_time)
         self.rise_time, self.hold_time, self.fall_time = float(s.rise_time), float(s.hold_time), float(s.fall_time)
         self.oscillates = bool(np.any(self.amplitude > 0))
-        # Python floats: force() runs every tick and a pattern drives one or two DOFs, where scalar
-        # math beats numpy. The bias is constant, so it is clamped once.
-        self._active = [(int(i), float(self.amplitude[i]), float(self.omega[i]), float(self.phase[i]),
-                         float(self.force_limit[i])) for i in np.flatnonzero(self.amplitude > 0)]
-        self._bias = self.bias.tolist()
-        self._clamped_bias = np.minimum(np.maximum(self.bias, -self.force_limit), self.force_limit)
         self.silent = not self.oscillates and not np.any(self.bias != 0)
+        # Rows: amplitude, ω, phase, bias, force limit, the bias clamped once (it is constant),
+        # then the times and whether the pattern is silent or oscillates.
+        self.parameters = np.array([
+            self.amplitude, self.omega, self.phase, self.bias, self.force_limit,
+            np.minimum(np.maximum(self.bias, -self.force_limit), self.force_limit),
+            [self.total_time, self.rise_time, self.hold_time, self.fall_time, float(self.silent),
+             float(self.oscillates)]])
 
     def envelope(self, t: float) -> float:
-        if t < 0 or t >= self.total_time:
-            return 0.0
-        if t < self.rise_time:
-            return t / self.rise_time
-        t -= self.rise_time
-        if t < self.hold_time:
-            return 1.0
-        t -= self.hold_time
-        if t < self.fall_time:
-            return 1.0 - t / self.fall_time
-        return 0.0
+        return _envelope(self.parameters, t)
 
     def finished(self, t: float) -> bool:
         return t >= self.total_time or t >= self.rise_time + self.hold_time + self.fall_time
 
     def force(self, t: float) -> np.ndarray:
-        if self.silent or t < 0 or t >= self.total_time:
-            return np.zeros(6)
-        if not self.oscillates:
-            return self._clamped_bias.copy()
-        force = self._clamped_bias.tolist()
-        e = self.envelope(t)
-        for i, amplitude, omega, phase, limit in self._active:
-            value = self._bias[i] + e * amplitude * math.sin(omega * t + phase)
-            force[i] = min(max(value, -limit), limit)
-        return np.array(force)
+        force = np.empty(6)
+        pattern_force(self.parameters, float(t), force)
+        return force
+
+
+@jit
+def _envelope(parameters, t):
+    total, rise, hold, fall = parameters[6, 0], parameters[6, 1], parameters[6, 2], parameters[6, 3]
+    if t < 0 or t >= total:
+        return 0.0
+    if t < rise:
+        return t / rise
+    t -= rise
+    if t < hold:
+        return 1.0
+    t -= hold
+    if t < fall:
+        return 1.0 - t / fall
+    return 0.0
+
+
+@jit
+def pattern_force(parameters, t, out):
+    """The pattern's force at t since it started, into ``out`` (6,)."""
+    if parameters[6, 4] != 0.0 or t < 0 or t >= parameters[6, 0]:
+        out[:] = 0.0
+        return
+    if parameters[6, 5] == 0.0:
+        out[:] = parameters[5]
+        return
+    e = _envelope(parameters, t)
+    for i in range(6):
+        amplitude, limit = parameters[0, i], parameters[4, i]
+        if amplitude > 0:
+            value = parameters[3, i] + e * amplitude * math.sin(parameters[1, i] * t + parameters[2, i])
+            out[i] = min(max(value, -limit), limit)
+        else:
+            out[i] = parameters[5, i]
