@@ -1,8 +1,8 @@
 """Instructions per control tick (and per poll), counted by callgrind: figures the VM's timing noise
 does not move.
 
-    python benchmarks/instructions.py            # the three ticks and a poll (~5 min; needs valgrind)
-    python benchmarks/instructions.py ptp        # one of: ptp, slot, study, poll
+    python benchmarks/instructions.py            # the three ticks, a poll and the bare-physics baselines (needs valgrind)
+    python benchmarks/instructions.py ptp        # any of: ptp, slot, study, poll, ptp-bare, slot-bare
 
 Wall-clock figures on a shared machine drift by tens of percent within minutes (benchmarks/README.md),
 which hides a 10 % change of the tick. Valgrind's callgrind counts the instructions a program
@@ -12,6 +12,11 @@ one and for two simulated seconds after the same set-up; the difference over 100
 of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchio and Ruckig.
 The poll scenario does the same with 1000 and 2000 polls (LibIiwa → emulator over loopback, both
 in this process, manual clock): both ends' Python per round trip, without the kernel's share.
+``ptp-bare`` and ``slot-bare`` are the baseline of ``ptp`` and ``slot``: bare ``mj_step`` of the
+same model from the states of two seconds of the scenario (every 50 ticks, stepped 50 ticks under
+the torques last applied), counted for one and for two passes over them (a pass includes copying
+each state, well under 1 % of its steps); tick ÷ bare is then a ratio the VM's noise does not move.
+Numba's cache is warmed by one run outside callgrind first.
 """
 
 from __future__ import annotations
@@ -50,6 +55,24 @@ def scenario(name: str, seconds: int) -> float:
         record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, 1),
                          Setup(contact="rigid", sensor_filter=0.01, max_time=seconds))
         return record["metrics"]["sim_s"]
+    if name.endswith("-bare"):   # bare mj_step from the states of two seconds of ptp or slot
+        import mujoco
+        from scenarios import PhysicsBaseline
+        base = name[:-len("-bare")]
+        cabinet = ptp_cabinet() if base == "ptp" else slot_cabinet()
+        baseline, rng = PhysicsBaseline(cabinet), np.random.default_rng(0)
+        for i in range(2 if base == "ptp" else 30):
+            if base == "ptp":
+                ptp_segment(cabinet, i, duration=1.0, advance=baseline.advance)
+            else:
+                slot_step(cabinet, rng, advance=baseline.advance)
+        model = cabinet.world.mj_model
+        for _ in range(seconds):   # each pass: a copy of every state, stepped as far as the run went on
+            for state, ticks in baseline.states:
+                copy = mujoco.MjData(model)
+                mujoco.mj_copyData(copy, model, state)
+                mujoco.mj_step(model, copy, ticks)
+        return cabinet.world.time
     if name == "poll":      # round trips of command 0, a thousand per "second"
         from cabinet_emulator import Emulator
         with Emulator() as emulator:
@@ -60,7 +83,7 @@ def scenario(name: str, seconds: int) -> float:
     raise ValueError(f"unknown scenario {name!r}")
 
 
-SCENARIOS = ("ptp", "slot", "study", "poll")
+SCENARIOS = ("ptp", "slot", "study", "poll", "ptp-bare", "slot-bare")
 
 
 def _count(name: str, seconds: int, folder: str) -> int:
@@ -102,7 +125,7 @@ def main() -> None:
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed (apt-get install valgrind)")
     for name in args.scenarios or SCENARIOS:
-        unit = "poll" if name == "poll" else "tick"
+        unit = "poll" if name == "poll" else "bare mj_step" if name.endswith("-bare") else "tick"
         print(f"{name:6s} {instructions_per_tick(name) / 1000:8.1f} k instructions per {unit}", flush=True)
 
 
