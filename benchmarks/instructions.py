@@ -13,8 +13,8 @@ of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchi
 The poll scenario does the same with 1000 and 2000 polls (LibIiwa → emulator over loopback, both
 in this process, manual clock): both ends' Python per round trip, without the kernel's share.
 ``ptp-bare`` and ``slot-bare`` are the baseline of ``ptp`` and ``slot``: bare ``mj_step`` of the
-same model from the states of two seconds of the scenario (every 50 ticks, stepped 50 ticks under
-the torques last applied), counted for one and for two passes over them (a pass includes copying
+same model from the states of the scenario's second second, the one its count measures (every 50
+ticks, stepped 50 ticks under the torques last applied), counted for one and for two passes (a pass includes copying
 each state, well under 1 % of its steps); tick ÷ bare is then a ratio the VM's noise does not move.
 Numba's cache is warmed by one run outside callgrind first.
 """
@@ -55,24 +55,27 @@ def scenario(name: str, seconds: int) -> float:
         record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, 1),
                          Setup(contact="rigid", sensor_filter=0.01, max_time=seconds))
         return record["metrics"]["sim_s"]
-    if name.endswith("-bare"):   # bare mj_step from the states of two seconds of ptp or slot
+    if name.endswith("-bare"):   # bare mj_step from the states of the scenario's second second
         import mujoco
         from scenarios import PhysicsBaseline
         base = name[:-len("-bare")]
         cabinet = ptp_cabinet() if base == "ptp" else slot_cabinet()
         baseline, rng = PhysicsBaseline(cabinet), np.random.default_rng(0)
         for i in range(2 if base == "ptp" else 30):
+            if i == (1 if base == "ptp" else 15):
+                baseline.states.clear()   # the ticks the scenario's count measures: its second second
             if base == "ptp":
                 ptp_segment(cabinet, i, duration=1.0, advance=baseline.advance)
             else:
                 slot_step(cabinet, rng, advance=baseline.advance)
-        model = cabinet.world.mj_model
+        model, stepped = cabinet.world.mj_model, 0
         for _ in range(seconds):   # each pass: a copy of every state, stepped as far as the run went on
             for state, ticks in baseline.states:
                 copy = mujoco.MjData(model)
                 mujoco.mj_copyData(copy, model, state)
                 mujoco.mj_step(model, copy, ticks)
-        return cabinet.world.time
+                stepped += ticks
+        return stepped * model.opt.timestep
     if name == "poll":      # round trips of command 0, a thousand per "second"
         from cabinet_emulator import Emulator
         with Emulator() as emulator:
