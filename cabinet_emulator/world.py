@@ -25,6 +25,7 @@ import numpy as np
 from cabinet_emulator.model import RobotModel
 
 from .jit import jit
+from .model.chain import spd_solve
 
 __all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
 
@@ -140,6 +141,30 @@ def _estimate(contact, push, pushed, start, estimate, gain, may_be_quiet):
 
 
 @jit
+def _flange_wrench(jacobian, start, torque, damping, flange_rotation, out):
+    """w = (J·Jᵀ + λ·I)⁻¹·J·τ with J the flange's (6, nv) Jacobian from column ``start`` on (the
+    arm's joints), turned into the flange frame (``flange_rotation``: MuJoCo's xmat row), into ``out``."""
+    n = torque.shape[0]
+    A = np.empty((6, 6))
+    b = np.empty(6)
+    for r in range(6):
+        total = 0.0
+        for k in range(n):
+            total += jacobian[r, start + k] * torque[k]
+        b[r] = total
+        for c in range(6):
+            total = damping if r == c else 0.0
+            for k in range(n):
+                total += jacobian[r, start + k] * jacobian[c, start + k]
+            A[r, c] = total
+    w = spd_solve(A, b)
+    R = flange_rotation    # row-major 3×3
+    for r in range(3):
+        out[r] = R[r] * w[0] + R[3 + r] * w[1] + R[6 + r] * w[2]
+        out[3 + r] = R[r] * w[3] + R[3 + r] * w[4] + R[6 + r] * w[5]
+
+
+@jit
 def _saturate(velocity, limit):
     """Clip each joint's speed to its limit, in place."""
     for i in range(velocity.shape[0]):
@@ -219,7 +244,6 @@ class World:
         self._qfrc_push = np.zeros(m.nv)
         self._qfrc_contact = np.zeros(m.nv)
         self._jac = np.zeros((6, m.nv))
-        self._wrench_damping = _WRENCH_DAMPING * np.eye(6)
         self._contact_force = np.zeros(6)
         # First-order low-pass on the external torque estimate, as a torque-sensing arm's estimate
         # is filtered (0: the raw value of each step).
@@ -239,6 +263,7 @@ class World:
         self._qpos_view = d.qpos[self._qadr]
         self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
         self._qfrc_constraint = d.qfrc_constraint
+        self._xmat = d.xmat
         self._ctrl_view = d.ctrl[self._act]
         self.position = d.qpos[self._qadr]
         self.velocity = d.qvel[self._dof]
@@ -367,10 +392,6 @@ class World:
         """
         return self._tau_ext.copy()
 
-    def _flange_jacobian(self) -> np.ndarray:
-        mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
-        return self._jac[:, self._dof]
-
     def _to_flange_frame(self, wrench_world: np.ndarray) -> np.ndarray:
         R = self.mj_data.xmat[self._flange].reshape(3, 3)
         return np.concatenate((R.T @ wrench_world[:3], R.T @ wrench_world[3:]))
@@ -379,9 +400,10 @@ class World:
         """Force (N) and torque (Nm) of the environment on the robot at the flange origin, in
         the flange frame, as a joint-torque-sensing arm estimates it: the wrench w at the flange
         that best explains external_torque() = Jᵀ w (damped least squares)."""
-        J = self._flange_jacobian()
-        w = np.linalg.solve(J @ J.T + self._wrench_damping, J @ self.external_torque())
-        return self._to_flange_frame(w)
+        mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
+        wrench = np.empty(6)
+        _flange_wrench(self._jac, self._dof.start, self._tau_ext, _WRENCH_DAMPING, self._xmat[self._flange], wrench)
+        return wrench
 
     def flange_wrench_true(self) -> np.ndarray:
         """The actual resultant of contact and push forces on the tool side (link_7, flange),
