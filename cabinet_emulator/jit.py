@@ -17,6 +17,7 @@ caches instead of failing on import.
 
 from __future__ import annotations
 
+import getpass
 import os
 import tempfile
 
@@ -28,7 +29,7 @@ __all__ = ["jit"]
 
 def _numba_finds_a_place() -> bool:
     """Whether numba's default locators (in-tree, then user-wide) can cache a function of this
-    package (the names lost their underscore in numba 0.62)."""
+    package (numba has spelt their names with and without a leading underscore)."""
     for name in ("InTreeCacheLocator", "_InTreeCacheLocator", "UserWideCacheLocator", "_UserWideCacheLocator"):
         locator = getattr(caching, name, None)
         if locator is not None and locator.from_function(_choose_cache_dir, __file__) is not None:
@@ -39,7 +40,7 @@ def _numba_finds_a_place() -> bool:
 def _choose_cache_dir() -> None:
     if numba.config.CACHE_DIR or _numba_finds_a_place():
         return
-    user = os.getuid() if hasattr(os, "getuid") else os.getlogin()
+    user = os.getuid() if hasattr(os, "getuid") else getpass.getuser()
     numba.config.CACHE_DIR = os.path.join(tempfile.gettempdir(), f"libiiwa-numba-{user}")
 
 
