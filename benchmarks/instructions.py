@@ -16,7 +16,8 @@ in this process, manual clock): both ends' Python per round trip, without the ke
 same model from the states of the scenario's second second, the one its count measures (every 50
 ticks, stepped 50 ticks under the torques last applied), counted for one and for two passes (a pass includes copying
 each state, well under 1 % of its steps); tick ÷ bare is then a ratio the VM's noise does not move.
-Numba's cache is warmed by one run outside callgrind first.
+Numba's cache is warmed by one run outside callgrind first, compiled for a generic x86-64
+(NUMBA_CPU_NAME=generic) so that the runs under callgrind find it.
 """
 
 from __future__ import annotations
@@ -89,12 +90,17 @@ def scenario(name: str, seconds: int) -> float:
 SCENARIOS = ("ptp", "slot", "study", "poll", "ptp-bare", "slot-bare")
 
 
+# Numba's cache is keyed on the CPU it compiled for, and valgrind presents a CPU of its own: without
+# a fixed target every counted run would compile everything afresh (for minutes, under callgrind).
+_ENVIRONMENT = {**os.environ, "PYTHONHASHSEED": "0",   # string hashing changes dict work per run
+                "NUMBA_CPU_NAME": "generic"}
+
+
 def _count(name: str, seconds: int, folder: str) -> int:
     out = os.path.join(folder, f"callgrind.{name}.{seconds}")
     result = subprocess.run(
         ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
-         "--run", name, str(seconds)], capture_output=True, text=True, cwd=ROOT,
-        env={**os.environ, "PYTHONHASHSEED": "0"})   # string hashing changes dict work per run
+         "--run", name, str(seconds)], capture_output=True, text=True, cwd=ROOT, env=_ENVIRONMENT)
     match = re.search(r"Collected : (\d+)", result.stderr)
     if result.returncode != 0 or not match:
         raise RuntimeError(f"callgrind failed for {name}: {result.stderr[-2000:]}")
@@ -104,8 +110,7 @@ def _count(name: str, seconds: int, folder: str) -> int:
 def _warm(name: str) -> None:
     """One run outside callgrind first, so that numba's on-disk cache holds every compiled function
     the scenario calls: otherwise the first counted run would compile and the second load."""
-    subprocess.run([sys.executable, __file__, "--run", name, "2"], check=True, cwd=ROOT,
-                   env={**os.environ, "PYTHONHASHSEED": "0"})
+    subprocess.run([sys.executable, __file__, "--run", name, "2"], check=True, cwd=ROOT, env=_ENVIRONMENT)
 
 
 def instructions_per_tick(name: str) -> int:

@@ -18,9 +18,10 @@ _RUN = r"""
 import json, math, sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
+sys.path.insert(0, sys.argv[1] + "/benchmarks")
+from scenarios import slot_cabinet
 from cabinet_emulator.cabinet import Cabinet
-from cabinet_emulator.scenes import peg_tool
-from libiiwa.protocol import Command, ControlInterface, ControlMode, MotionType, command_frame
+from libiiwa.protocol import Command, ControlMode, command_frame
 
 result = {}
 cabinet = Cabinet(clock="manual")
@@ -31,13 +32,7 @@ cabinet.handle(command_frame(Command.SET_CONTROL_MODE, ControlMode.JOINT_IMPEDAN
 cabinet.advance(0.05)
 result["joint impedance"] = cabinet.world.q.tolist() + cabinet.world.qd.tolist()
 
-cabinet = Cabinet(clock="manual", scene="slot", tools=[("peg", peg_tool())])
-for frame in (command_frame(Command.SET_TOOL, 0),
-              command_frame(Command.SET_CARTESIAN_STIFFNESS, 3500, 3500, 3500, 200, 200, 200, 100),
-              command_frame(Command.SET_CONTROL_MODE, ControlMode.CARTESIAN_IMPEDANCE),
-              command_frame(Command.SET_CONTROL_INTERFACE, ControlInterface.SERVO),
-              command_frame(Command.SET_MOTION_TYPE, MotionType.LIN)):
-    cabinet.handle(frame)
+cabinet = slot_cabinet()      # the peg in the slot, Cartesian impedance servo (benchmarks/scenarios.py)
 for step in range(3):
     tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
     cabinet.handle(command_frame(Command.CARTESIAN_POSE, tcp[0] + 3.0, tcp[1] + 10.0, tcp[2] - 3.0,
