@@ -261,6 +261,9 @@ class Safety(RuleBasedStateMachine):
         q = np.array(self.iiwa.state().joint_position)
         target = q.copy()
         target[joint] += 0.6 if q[joint] < 0 else -0.6      # a long enough motion
+        # Valid commands only: the arm may stand up to POSITION_MARGIN beyond a limit (pressed
+        # there), and the client refuses such a position as a target.
+        target = np.clip(target, self.model.q_min, self.model.q_max)
         if not self.iiwa.command_joint_position(target):
             return
         self.advance(0.03)

@@ -254,9 +254,12 @@ DANGEROUS_MODULES = {"pickle", "cPickle", "dill", "marshal", "shelve", "subproce
                      "runpy", "yaml", "code", "codeop", "pty", "shutil", "tempfile"}
 # Legitimate uses: loading the robot description shipped with the package, at start-up, from a
 # path made of the package directory and a robot name the CLI restricts to its choices.
+# And where numba caches the compiled tick (cabinet_emulator/jit.py): the temporary folder's name,
+# asked once at import when the package and home are read-only, from no input a peer gives.
 ALLOWED = {
     ("cabinet_emulator/model/__init__.py", "buildModelFromUrdf"),
     ("cabinet_emulator/world.py", "from_file"),
+    ("cabinet_emulator/jit.py", "import tempfile"),
 }
 # Batch tooling shipped in the package that the daemon never imports (checked below): it runs the
 # caller's own code on purpose (tasks pickled for a cluster, the caller's sources sent to its
