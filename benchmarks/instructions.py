@@ -14,8 +14,8 @@ The poll scenario does the same with 1000 and 2000 polls (LibIiwa → emulator o
 in this process, manual clock): both ends' Python per round trip, without the kernel's share.
 ``ptp-bare`` and ``slot-bare`` are the baseline of ``ptp`` and ``slot``: bare ``mj_step`` of the
 same model from the states of the scenario's second second, the one its count measures (every 50
-ticks, stepped 50 ticks under the torques last applied), counted for one and for two passes (a pass includes copying
-each state, well under 1 % of its steps); tick ÷ bare is then a ratio the VM's noise does not move.
+ticks, stepped 50 ticks under the torques last applied), counted for one and for two passes over
+copies made beforehand; tick ÷ bare is then a ratio the VM's noise does not move.
 Numba's cache is warmed by one run outside callgrind first, compiled for a generic x86-64
 (NUMBA_CPU_NAME=generic) so that the runs under callgrind find it.
 """
@@ -69,11 +69,18 @@ def scenario(name: str, seconds: int) -> float:
                 ptp_segment(cabinet, i, duration=1.0, advance=baseline.advance)
             else:
                 slot_step(cabinet, rng, advance=baseline.advance)
+        # Two copies of every state, made in both counted runs alike: the second run steps both
+        # sets, the first one set, so the difference is stepping alone (making an MjData costs
+        # more than the 50 steps that follow it).
         model, stepped = cabinet.world.mj_model, 0
-        for _ in range(seconds):   # each pass: a copy of every state, stepped as far as the run went on
-            for state, ticks in baseline.states:
+        copies = [[], []]
+        for state, ticks in baseline.states:
+            for copy_set in copies:
                 copy = mujoco.MjData(model)
                 mujoco.mj_copyData(copy, model, state)
+                copy_set.append((copy, ticks))
+        for copy_set in copies[:seconds]:
+            for copy, ticks in copy_set:
                 mujoco.mj_step(model, copy, ticks)
                 stepped += ticks
         return stepped * model.opt.timestep
