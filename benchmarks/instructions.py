@@ -1,8 +1,8 @@
 """Instructions per control tick (and per poll), counted by callgrind: figures the VM's timing noise
 does not move.
 
-    python benchmarks/instructions.py            # the three ticks and a poll (~5 min; needs valgrind)
-    python benchmarks/instructions.py ptp        # one of: ptp, slot, study, poll
+    python benchmarks/instructions.py            # the three ticks, a poll and the bare-physics baselines (needs valgrind)
+    python benchmarks/instructions.py ptp        # any of: ptp, slot, study, poll, ptp-bare, slot-bare
 
 Wall-clock figures on a shared machine drift by tens of percent within minutes (benchmarks/README.md),
 which hides a 10 % change of the tick. Valgrind's callgrind counts the instructions a program
@@ -12,6 +12,12 @@ one and for two simulated seconds after the same set-up; the difference over 100
 of a tick, set-up and imports cancelled out. The counts include MuJoCo, Pinocchio and Ruckig.
 The poll scenario does the same with 1000 and 2000 polls (LibIiwa → emulator over loopback, both
 in this process, manual clock): both ends' Python per round trip, without the kernel's share.
+``ptp-bare`` and ``slot-bare`` are the baseline of ``ptp`` and ``slot``: bare ``mj_step`` of the
+same model from the states of the scenario's second second, the one its count measures (every 50
+ticks, stepped 50 ticks under the torques last applied), counted for one and for two passes over
+copies made beforehand; tick ÷ bare is then a ratio the VM's noise does not move.
+Numba's cache is warmed by one run outside callgrind first, compiled for a generic x86-64
+(NUMBA_CPU_NAME=generic) so that the runs under callgrind find it.
 """
 
 from __future__ import annotations
@@ -50,6 +56,34 @@ def scenario(name: str, seconds: int) -> float:
         record = run_one(RunSpec("lissajous", "XZ", 7.5, 3.0, 1),
                          Setup(contact="rigid", sensor_filter=0.01, max_time=seconds))
         return record["metrics"]["sim_s"]
+    if name.endswith("-bare"):   # bare mj_step from the states of the scenario's second second
+        import mujoco
+        from scenarios import PhysicsBaseline
+        base = name[:-len("-bare")]
+        cabinet = ptp_cabinet() if base == "ptp" else slot_cabinet()
+        baseline, rng = PhysicsBaseline(cabinet), np.random.default_rng(0)
+        for i in range(2 if base == "ptp" else 30):
+            if i == (1 if base == "ptp" else 15):
+                baseline.states.clear()   # the ticks the scenario's count measures: its second second
+            if base == "ptp":
+                ptp_segment(cabinet, i, duration=1.0, advance=baseline.advance)
+            else:
+                slot_step(cabinet, rng, advance=baseline.advance)
+        # Two copies of every state, made in both counted runs alike: the second run steps both
+        # sets, the first one set, so the difference is stepping alone (making an MjData costs
+        # more than the 50 steps that follow it).
+        model, stepped = cabinet.world.mj_model, 0
+        copies = [[], []]
+        for state, ticks in baseline.states:
+            for copy_set in copies:
+                copy = mujoco.MjData(model)
+                mujoco.mj_copyData(copy, model, state)
+                copy_set.append((copy, ticks))
+        for copy_set in copies[:seconds]:
+            for copy, ticks in copy_set:
+                mujoco.mj_step(model, copy, ticks)
+                stepped += ticks
+        return stepped * model.opt.timestep
     if name == "poll":      # round trips of command 0, a thousand per "second"
         from cabinet_emulator import Emulator
         with Emulator() as emulator:
@@ -60,22 +94,34 @@ def scenario(name: str, seconds: int) -> float:
     raise ValueError(f"unknown scenario {name!r}")
 
 
-SCENARIOS = ("ptp", "slot", "study", "poll")
+SCENARIOS = ("ptp", "slot", "study", "poll", "ptp-bare", "slot-bare")
+
+
+# Numba's cache is keyed on the CPU it compiled for, and valgrind presents a CPU of its own: without
+# a fixed target every counted run would compile everything afresh (for minutes, under callgrind).
+_ENVIRONMENT = {**os.environ, "PYTHONHASHSEED": "0",   # string hashing changes dict work per run
+                "NUMBA_CPU_NAME": "generic"}
 
 
 def _count(name: str, seconds: int, folder: str) -> int:
     out = os.path.join(folder, f"callgrind.{name}.{seconds}")
     result = subprocess.run(
         ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
-         "--run", name, str(seconds)], capture_output=True, text=True, cwd=ROOT,
-        env={**os.environ, "PYTHONHASHSEED": "0"})   # string hashing changes dict work per run
+         "--run", name, str(seconds)], capture_output=True, text=True, cwd=ROOT, env=_ENVIRONMENT)
     match = re.search(r"Collected : (\d+)", result.stderr)
     if result.returncode != 0 or not match:
         raise RuntimeError(f"callgrind failed for {name}: {result.stderr[-2000:]}")
     return int(match.group(1))
 
 
+def _warm(name: str) -> None:
+    """One run outside callgrind first, so that numba's on-disk cache holds every compiled function
+    the scenario calls: otherwise the first counted run would compile and the second load."""
+    subprocess.run([sys.executable, __file__, "--run", name, "2"], check=True, cwd=ROOT, env=_ENVIRONMENT)
+
+
 def instructions_per_tick(name: str) -> int:
+    _warm(name)
     with tempfile.TemporaryDirectory() as folder:
         return (_count(name, 2, folder) - _count(name, 1, folder)) // TICKS_PER_SECOND
 
@@ -94,7 +140,7 @@ def main() -> None:
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed (apt-get install valgrind)")
     for name in args.scenarios or SCENARIOS:
-        unit = "poll" if name == "poll" else "tick"
+        unit = "poll" if name == "poll" else "bare mj_step" if name.endswith("-bare") else "tick"
         print(f"{name:6s} {instructions_per_tick(name) / 1000:8.1f} k instructions per {unit}", flush=True)
 
 

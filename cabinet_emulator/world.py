@@ -24,6 +24,9 @@ import numpy as np
 
 from cabinet_emulator.model import RobotModel
 
+from .jit import jit
+from .model.chain import spd_solve
+
 __all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
 
 _log = logging.getLogger("cabinet_emulator.world")
@@ -118,6 +121,56 @@ mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 
 # ------------------------------------------------------------------------------------- world
+@jit
+def _estimate(contact, push, pushed, start, estimate, gain, may_be_quiet):
+    """The external torque estimate of the arm's joints (from ``start`` in MuJoCo's dofs): contact
+    forces plus pushes, through a first-order low-pass of ``gain`` per step (1: the raw value).
+    A filtered estimate decays forever; below 1e-12 Nm it is zero, and with nothing touching the
+    arm (``may_be_quiet``) the world stops updating it: returns whether that is the case now."""
+    quiet = may_be_quiet
+    for i in range(estimate.shape[0]):
+        raw = contact[start + i] + push[start + i] if pushed else contact[start + i]
+        if gain == 1.0:
+            estimate[i] = raw
+        else:
+            estimate[i] += (raw - estimate[i]) * gain
+        quiet = quiet and abs(estimate[i]) <= 1e-12
+    if quiet:
+        estimate[:] = 0.0
+    return quiet
+
+
+@jit
+def _flange_wrench(jacobian, start, torque, damping, flange_rotation, out):
+    """w = (J·Jᵀ + λ·I)⁻¹·J·τ with J the flange's (6, nv) Jacobian from column ``start`` on (the
+    arm's joints), turned into the flange frame (``flange_rotation``: MuJoCo's xmat row), into ``out``."""
+    n = torque.shape[0]
+    A = np.empty((6, 6))
+    b = np.empty(6)
+    for r in range(6):
+        total = 0.0
+        for k in range(n):
+            total += jacobian[r, start + k] * torque[k]
+        b[r] = total
+        for c in range(6):
+            total = damping if r == c else 0.0
+            for k in range(n):
+                total += jacobian[r, start + k] * jacobian[c, start + k]
+            A[r, c] = total
+    w = spd_solve(A, b)
+    R = flange_rotation    # row-major 3×3
+    for r in range(3):
+        out[r] = R[r] * w[0] + R[3 + r] * w[1] + R[6 + r] * w[2]
+        out[3 + r] = R[r] * w[3] + R[3 + r] * w[4] + R[6 + r] * w[5]
+
+
+@jit
+def _saturate(velocity, limit):
+    """Clip each joint's speed to its limit, in place."""
+    for i in range(velocity.shape[0]):
+        velocity[i] = min(max(velocity[i], -limit[i]), limit[i])
+
+
 def _block(indices) -> slice:
     """The robot's contiguous rows of a MuJoCo array (the URDF is loaded first, so it owns the
     leading ones); a slice gives views that need no copy per access."""
@@ -184,7 +237,6 @@ class World:
         self._tool_side = {b for b in range(m.nbody) if _carried_by(m, b, link_7)}
         self._tau_max = model.tau_max.copy()
         self._v_max = model.v_max.copy()
-        self._slowest_limit = float(self._v_max.min())
         self._bind_views()
 
         self._pushes: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
@@ -192,7 +244,6 @@ class World:
         self._qfrc_push = np.zeros(m.nv)
         self._qfrc_contact = np.zeros(m.nv)
         self._jac = np.zeros((6, m.nv))
-        self._wrench_damping = _WRENCH_DAMPING * np.eye(6)
         self._contact_force = np.zeros(6)
         # First-order low-pass on the external torque estimate, as a torque-sensing arm's estimate
         # is filtered (0: the raw value of each step).
@@ -211,13 +262,18 @@ class World:
         d = self.mj_data
         self._qpos_view = d.qpos[self._qadr]
         self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
+        self._qfrc_constraint = d.qfrc_constraint
+        self._xmat = d.xmat
         self._ctrl_view = d.ctrl[self._act]
+        self.position = d.qpos[self._qadr]
         self.velocity = d.qvel[self._dof]
         self.acceleration = d.qacc[self._dof]
-        self.velocity.flags.writeable = self.acceleration.flags.writeable = False
+        for view in (self.position, self.velocity, self.acceleration):
+            view.flags.writeable = False
 
     # --------------------------------------------------------------------------- state
-    #: Live read-only views of qd and qdd, for checks within a tick (they change with every step).
+    #: Live read-only views of q, qd and qdd, for use within a tick (they change with every step).
+    position: np.ndarray
     velocity: np.ndarray
     acceleration: np.ndarray
 
@@ -270,11 +326,8 @@ class World:
         mujoco.mj_step2(m, d)
         self._record_contact_torque()
         # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
-        # safety supervision stops the arm before this last resort is reached. (In Python floats:
-        # for 7 values that is cheaper than three numpy calls.)
-        qvel = self._qvel_view
-        if max(map(abs, qvel.tolist())) > self._slowest_limit:
-            np.clip(qvel, -self._v_max, self._v_max, out=qvel)
+        # safety supervision stops the arm before this last resort is reached.
+        _saturate(self._qvel_view, self._v_max)
 
     def _apply_pushes(self) -> None:
         d = self.mj_data
@@ -289,30 +342,22 @@ class World:
         # Only contact rows of the constraint force: joint-limit (and any friction-loss) rows
         # are the robot's own mechanics, not the environment.
         m, d = self.mj_model, self.mj_data
-        if d.ncon == 0:
+        ncon = d.ncon
+        if ncon == 0:
             if not self._pushes and self._quiet:
                 return          # nothing touches the arm and the estimate has decayed to zero
             self._qfrc_contact[:] = 0.0
+            contact = self._qfrc_contact
         elif d.ne + d.nf + d.nl == 0:
-            self._qfrc_contact[:] = d.qfrc_constraint   # = Jᵀ·efc_force, every row a contact
+            contact = self._qfrc_constraint    # = Jᵀ·efc_force, every row a contact
         else:
             # Constraint rows come ordered equality, friction loss, limits, contacts.
             force = d.efc_force.copy()
             force[:d.ne + d.nf + d.nl] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
-        raw = self._qfrc_contact[self._dof]
-        if self._pushes_applied:
-            raw = raw + self._qfrc_push[self._dof]
-        if self._filter_gain == 1.0:
-            self._tau_ext[:] = raw
-        else:
-            change = raw - self._tau_ext
-            change *= self._filter_gain
-            self._tau_ext += change
-        # A filtered estimate decays forever; below 1e-12 Nm it is zero, and the quiet case is cheap.
-        self._quiet = d.ncon == 0 and not self._pushes and max(map(abs, self._tau_ext.tolist())) <= 1e-12
-        if self._quiet:
-            self._tau_ext[:] = 0.0
+            contact = self._qfrc_contact
+        self._quiet = _estimate(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
+                                self._filter_gain, ncon == 0 and not self._pushes)
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:
@@ -347,10 +392,6 @@ class World:
         """
         return self._tau_ext.copy()
 
-    def _flange_jacobian(self) -> np.ndarray:
-        mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
-        return self._jac[:, self._dof]
-
     def _to_flange_frame(self, wrench_world: np.ndarray) -> np.ndarray:
         R = self.mj_data.xmat[self._flange].reshape(3, 3)
         return np.concatenate((R.T @ wrench_world[:3], R.T @ wrench_world[3:]))
@@ -359,9 +400,10 @@ class World:
         """Force (N) and torque (Nm) of the environment on the robot at the flange origin, in
         the flange frame, as a joint-torque-sensing arm estimates it: the wrench w at the flange
         that best explains external_torque() = Jᵀ w (damped least squares)."""
-        J = self._flange_jacobian()
-        w = np.linalg.solve(J @ J.T + self._wrench_damping, J @ self.external_torque())
-        return self._to_flange_frame(w)
+        mujoco.mj_jacBody(self.mj_model, self.mj_data, self._jac[:3], self._jac[3:], self._flange)
+        wrench = np.empty(6)
+        _flange_wrench(self._jac, self._dof.start, self._tau_ext, _WRENCH_DAMPING, self._xmat[self._flange], wrench)
+        return wrench
 
     def flange_wrench_true(self) -> np.ndarray:
         """The actual resultant of contact and push forces on the tool side (link_7, flange),

@@ -15,7 +15,7 @@ from .joint import (
     _SampledJointTrajectory, _calculate, _check_goal, _check_position_extrema, _check_start,
     _joint_input,
 )
-from .rotation import _exp_with_rate, _rotation_vector
+from .rotation import _rotation_vector, exp_with_rate
 
 
 class JointServo:
@@ -110,9 +110,10 @@ class CartesianServo:
         return r
 
     def _reference(self, x, xd) -> CartesianReference:
-        x, xd = np.array(x), np.array(xd)
-        rotation, angular_velocity = _exp_with_rate(x[3:], xd[3:])
-        return CartesianReference(x[:3], rotation.dot(self.start_rotation), xd[:3], angular_velocity)
+        state = np.array((x, xd))
+        rotation, angular_velocity = np.empty((3, 3)), np.empty(3)
+        exp_with_rate(state[0, 3:], state[1, 3:], self.start_rotation, rotation, angular_velocity)
+        return CartesianReference(state[0, :3], rotation, state[1, :3], angular_velocity)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
