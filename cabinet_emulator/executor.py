@@ -29,11 +29,33 @@ import pickle
 import signal
 import time
 import traceback
+from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple
 
-__all__ = ["make_executor", "Executor", "NoWorkers", "Progress", "run_pickled"]
+try:                       # POSIX; elsewhere a second job on the same folder is the user's care
+    import fcntl
+except ImportError:        # pragma: no cover
+    fcntl = None
+
+__all__ = ["make_executor", "Executor", "NoWorkers", "Progress", "run_pickled", "exclusive_folder"]
 
 POLL = 1.0               # s between checks of a cluster's workers while nothing finishes
+
+
+@contextlib.contextmanager
+def exclusive_folder(folder, busy: Callable[[Path], Exception]):
+    """One job per results folder at a time (a second would run the same runs again): raises
+    ``busy(folder)`` at once if another process holds the folder."""
+    folder = Path(folder)
+    if fcntl is None:
+        yield
+        return
+    with open(folder / ".lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise busy(folder) from None
+        yield
 
 
 class NoWorkers(RuntimeError):

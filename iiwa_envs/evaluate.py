@@ -22,7 +22,6 @@ reach are run as skipped cells, counted in every table, never dropped.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import math
@@ -38,11 +37,6 @@ from .evaluation import (
 )
 from . import ENV_IDS
 from .scenario import AZIMUTH_RANGE, FRICTIONS, GAPS, POLAR_RANGE
-
-try:
-    import fcntl
-except ImportError:          # not on Windows: a second run on the same folder is then the user's care
-    fcntl = None
 
 __all__ = ["main", "parser", "SetupMismatch"]
 
@@ -284,17 +278,10 @@ def _configuration(out: Path, plan: Plan, sources: List[PolicySource]) -> dict:
     return config
 
 
-@contextlib.contextmanager
 def _locked(out: Path):
-    if fcntl is None:
-        yield
-        return
-    with open(out / ".lock", "w") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise SetupMismatch(f"another evaluation is writing {out}; wait for it or use another --out") from None
-        yield
+    from cabinet_emulator.executor import exclusive_folder
+
+    return exclusive_folder(out, lambda d: SetupMismatch(f"another evaluation is writing {d}; wait for it or use another --out"))
 
 
 def _run(tasks: List[Task], workers: Optional[int], scheduler: Optional[str], worker_timeout: float,

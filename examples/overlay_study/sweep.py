@@ -15,7 +15,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import os
@@ -23,12 +22,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, Iterable, List, Optional
 
-try:                       # POSIX; elsewhere sweeps are not locked against each other
-    import fcntl
-except ImportError:        # pragma: no cover
-    fcntl = None
-
-from cabinet_emulator.executor import make_executor
+from cabinet_emulator.executor import exclusive_folder, make_executor
 
 from .parameters import RunSpec
 from .run import Setup, run_one
@@ -85,18 +79,9 @@ def sweep(specs: Iterable[RunSpec], setup: Setup, out_dir: Path, workers: int = 
         return _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record, worker_timeout)
 
 
-@contextlib.contextmanager
 def _exclusive(out_dir: Path):
     """One sweep per results folder at a time: a second one would run the same runs again."""
-    if fcntl is None:
-        yield
-        return
-    with open(out_dir / ".lock", "w") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise SweepBusy(f"another sweep is writing {out_dir}; wait for it or use another --out") from None
-        yield
+    return exclusive_folder(out_dir, lambda d: SweepBusy(f"another sweep is writing {d}; wait for it or use another --out"))
 
 
 def _sweep(specs, setup, out_dir, path, workers, scheduler, progress, on_record, worker_timeout) -> dict:
