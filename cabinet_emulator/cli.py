@@ -60,7 +60,7 @@ def _tool(text: str):
     return name, transform
 
 
-def _scene_option(text: str):
+def scene_option(text: str):
     """KEY=VALUE, VALUE a number or comma-separated numbers (SI units, as the scene's options)."""
     key, sep, value = text.partition("=")
     try:
@@ -87,7 +87,7 @@ def parser() -> argparse.ArgumentParser:
                    help="realtime: simulated time follows the wall clock; fast: as fast as the CPU allows")
     p.add_argument("--robot", choices=("iiwa14", "iiwa7"), default="iiwa14")
     p.add_argument("--scene", choices=sorted(SCENES), default="table")
-    p.add_argument("--scene-option", action="append", type=_scene_option, default=[], metavar="KEY=VALUE",
+    p.add_argument("--scene-option", action="append", type=scene_option, default=[], metavar="KEY=VALUE",
                    help="an option of the scene's builder in SI units, e.g. gap=0.0005 or seat=0.65,0,0.55 (repeatable)")
     p.add_argument("--tool", action="append", type=_tool, default=[], metavar="NAME:x,y,z[,a,b,c]",
                    help="a tool of the cabinet's tool list (400 selects by position), offset in mm and degrees")

@@ -90,7 +90,7 @@ def _length_mm(text: str) -> float:
 
 
 def parser() -> argparse.ArgumentParser:
-    from cabinet_emulator.cli import _scene_option
+    from cabinet_emulator.cli import scene_option
 
     p = argparse.ArgumentParser(prog="python -m iiwa_envs.evaluate", description=__doc__,
                                 epilog="See iiwa_envs/README.md, 'Evaluation'.",
@@ -123,7 +123,7 @@ def parser() -> argparse.ArgumentParser:
     setup.add_argument("--object-length", type=_length_mm, metavar="MM", help="the part's length along the slot (default 20)")
     setup.add_argument("--cross-section", type=_length_mm, metavar="MM",
                        help="the part's square cross-section's edge (default 20); the slot's is this plus the gap")
-    setup.add_argument("--scene-option", action="append", type=_scene_option, default=[], metavar="KEY=VALUE",
+    setup.add_argument("--scene-option", action="append", type=scene_option, default=[], metavar="KEY=VALUE",
                        help="any option of the extraction scene, SI units, as the daemon takes them (e.g. seat=0.65,0,0.5)")
     setup.add_argument("--no-overlay", action="store_true", help="without the 3 N, 7.5 Hz Lissajous overlay")
     setup.add_argument("--force-limit", type=float, default=60.0, metavar="N", help="the force stop per flange axis (default 60 N)")

@@ -17,7 +17,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import zlib
 from dataclasses import asdict, dataclass, field
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
@@ -106,9 +105,11 @@ class PolicySource:
     def from_file(cls, path: str, env_id: Optional[str] = None, label: Optional[str] = None) -> "PolicySource":
         from .policy import load_policy
 
-        policy = load_policy(path)                    # a missing or foreign file fails here, clearly
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"no policy checkpoint at {path!r}")
         with open(path, "rb") as f:
             blob = f.read()
+        policy = load_policy(path, blob)              # a foreign file fails here, clearly
         from . import ENV_IDS
 
         env_id = env_id or (policy.env_id if policy.env_id in ENV_IDS else BASELINE_ENV)
@@ -124,11 +125,7 @@ class PolicySource:
             return Baseline()
         from .policy import load_policy
 
-        with tempfile.TemporaryDirectory() as directory:
-            path = os.path.join(directory, os.path.basename(self.label))   # a label may be a path
-            with open(path, "wb") as f:
-                f.write(self.checkpoint)
-            return load_policy(path)
+        return load_policy(self.label, self.checkpoint)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ skrl, not the emulator: what a PC next to a real cabinet has. It is read with
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from typing import Dict, Optional, Sequence
@@ -105,11 +106,14 @@ def save_policy(path: str, network: PolicyNetwork, env_id: Optional[str] = None,
     os.replace(temporary, path)
 
 
-def load_policy(path: str) -> Policy:
-    if not os.path.isfile(path):
+def load_policy(path: str, checkpoint: Optional[bytes] = None) -> Policy:
+    """The policy in the file at ``path``, or in ``checkpoint``, a file's bytes (what a cluster's
+    worker receives; ``path`` then only names it in messages)."""
+    if checkpoint is None and not os.path.isfile(path):
         raise FileNotFoundError(f"no policy checkpoint at {path!r}")
     try:
-        record = torch.load(path, map_location="cpu", weights_only=True)
+        record = torch.load(path if checkpoint is None else io.BytesIO(checkpoint), map_location="cpu",
+                            weights_only=True)
     except Exception as error:  # a file of another kind: torch says why in its own words
         raise PolicyFileError(f"{path!r} is not a policy checkpoint: {type(error).__name__}: "
                               f"{str(error).splitlines()[0] if str(error) else ''}") from None

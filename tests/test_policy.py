@@ -77,3 +77,15 @@ def test_a_pickled_object_is_not_executed(tmp_path):
     torch.save({"format": FORMAT, "x": Payload()}, tmp_path / "evil.pt")
     with pytest.raises(PolicyFileError, match="not a policy checkpoint"):
         load_policy(str(tmp_path / "evil.pt"))
+
+
+def test_a_checkpoint_given_as_bytes_acts_as_the_file_does(tmp_path):
+    """What a cluster's worker receives: the file's bytes, loaded without writing them anywhere."""
+    save_policy(str(tmp_path / "p.pt"), _network(2), "libiiwa/HintedExtraction-v0")
+    blob = (tmp_path / "p.pt").read_bytes()
+    observation = np.linspace(-1, 1, 12).astype(np.float32)
+    from_bytes = load_policy("runs/a/best_agent.pt", blob)
+    np.testing.assert_array_equal(from_bytes.act(observation), load_policy(str(tmp_path / "p.pt")).act(observation))
+    assert from_bytes.name == "best_agent.pt"
+    with pytest.raises(PolicyFileError, match="'runs/a/bad.pt' is not a policy checkpoint"):
+        load_policy("runs/a/bad.pt", b"not a checkpoint")
