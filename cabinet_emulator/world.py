@@ -50,6 +50,8 @@ _WRENCH_DAMPING = 1e-8
 # self-contact is a real collision and is kept.
 _SELF_EXCLUDES = [(5, 7)]
 
+_NO_SPEED_LIMIT = np.full(7, np.inf)
+
 
 
 def apply_contact_settings(geom) -> None:
@@ -122,25 +124,6 @@ mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 # ------------------------------------------------------------------------------------- world
 @jit
-def _estimate(contact, push, pushed, start, estimate, gain, may_be_quiet):
-    """The external torque estimate of the arm's joints (from ``start`` in MuJoCo's dofs): contact
-    forces plus pushes, through a first-order low-pass of ``gain`` per step (1: the raw value).
-    A filtered estimate decays forever; below 1e-12 Nm it is zero, and with nothing touching the
-    arm (``may_be_quiet``) the world stops updating it: returns whether that is the case now."""
-    quiet = may_be_quiet
-    for i in range(estimate.shape[0]):
-        raw = contact[start + i] + push[start + i] if pushed else contact[start + i]
-        if gain == 1.0:
-            estimate[i] = raw
-        else:
-            estimate[i] += (raw - estimate[i]) * gain
-        quiet = quiet and abs(estimate[i]) <= 1e-12
-    if quiet:
-        estimate[:] = 0.0
-    return quiet
-
-
-@jit
 def _flange_wrench(jacobian, start, torque, damping, flange_rotation, out):
     """w = (J·Jᵀ + λ·I)⁻¹·J·τ with J the flange's (6, nv) Jacobian from column ``start`` on (the
     arm's joints), turned into the flange frame (``flange_rotation``: MuJoCo's xmat row), into ``out``."""
@@ -169,6 +152,28 @@ def _saturate(velocity, limit):
     """Clip each joint's speed to its limit, in place."""
     for i in range(velocity.shape[0]):
         velocity[i] = min(max(velocity[i], -limit[i]), limit[i])
+
+
+@jit
+def _sense(contact, push, pushed, start, estimate, gain, may_be_quiet, velocity, speed_limit):
+    """After a step: the external torque estimate of the arm's joints (from ``start`` in MuJoCo's
+    dofs), contact forces plus pushes, through a first-order low-pass of ``gain`` per step (1: the
+    raw value); then the motors' speed saturation (``_saturate``). One compiled call per tick for
+    both. A filtered estimate decays forever; below 1e-12 Nm it is zero, and with nothing
+    touching the arm (``may_be_quiet``) the world stops updating it: returns whether that is the
+    case now."""
+    quiet = may_be_quiet
+    for i in range(estimate.shape[0]):
+        raw = contact[start + i] + push[start + i] if pushed else contact[start + i]
+        if gain == 1.0:
+            estimate[i] = raw
+        else:
+            estimate[i] += (raw - estimate[i]) * gain
+        quiet = quiet and abs(estimate[i]) <= 1e-12
+    if quiet:
+        estimate[:] = 0.0
+    _saturate(velocity, speed_limit)
+    return quiet
 
 
 def _block(indices) -> slice:
@@ -309,7 +314,7 @@ class World:
         mujoco.mj_comPos(m, d)
         self._apply_pushes()
         mujoco.mj_forward(m, d)
-        self._record_contact_torque()
+        self._after_step(_NO_SPEED_LIMIT)   # a reset sets the velocity it is given
         self._tau_ext = (self._qfrc_contact + self._qfrc_push)[self._dof]   # no filter history
 
     # --------------------------------------------------------------------------- stepping
@@ -319,15 +324,16 @@ class World:
         self._ctrl_view[:] = tau     # the actuators' ctrlrange and forcerange clamp it to ±tau_max
         for hook in self._hooks:
             hook()
-        # Split step so pushes are mapped with this step's kinematics, not the previous one's.
-        mujoco.mj_step1(m, d)
         if self._pushes or self._pushes_applied:
+            # Split step so pushes are mapped with this step's kinematics, not the previous one's.
+            mujoco.mj_step1(m, d)
             self._apply_pushes()
-        mujoco.mj_step2(m, d)
-        self._record_contact_torque()
-        # The motors cannot drive a joint past its rated speed (speed saturation); the cabinet's
-        # safety supervision stops the arm before this last resort is reached.
-        _saturate(self._qvel_view, self._v_max)
+            mujoco.mj_step2(m, d)
+        else:
+            mujoco.mj_step(m, d)    # the same arithmetic as step1 + step2 (bit for bit), one call
+        # Then the motors' speed saturation: they cannot drive a joint past its rated speed (the
+        # cabinet's safety supervision stops the arm before this last resort is reached).
+        self._after_step(self._v_max)
 
     def _apply_pushes(self) -> None:
         d = self.mj_data
@@ -338,14 +344,17 @@ class World:
         self._qfrc_push[:] = d.qfrc_applied
         self._pushes_applied = bool(self._pushes)   # once cleared and zeroed, there is nothing to redo
 
-    def _record_contact_torque(self) -> None:
-        # Only contact rows of the constraint force: joint-limit (and any friction-loss) rows
-        # are the robot's own mechanics, not the environment.
+    def _after_step(self, speed_limit: np.ndarray) -> None:
+        """Record the external torque estimate, then saturate the joint speeds at ``speed_limit``.
+        Only contact rows of the constraint force count: joint-limit (and any friction-loss) rows
+        are the robot's own mechanics, not the environment."""
         m, d = self.mj_model, self.mj_data
         ncon = d.ncon
         if ncon == 0:
             if not self._pushes and self._quiet:
-                return          # nothing touches the arm and the estimate has decayed to zero
+                # Nothing touches the arm and the estimate has decayed to zero.
+                _saturate(self._qvel_view, speed_limit)
+                return
             self._qfrc_contact[:] = 0.0
             contact = self._qfrc_contact
         elif d.ne + d.nf + d.nl == 0:
@@ -356,8 +365,8 @@ class World:
             force[:d.ne + d.nf + d.nl] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
             contact = self._qfrc_contact
-        self._quiet = _estimate(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
-                                self._filter_gain, ncon == 0 and not self._pushes)
+        self._quiet = _sense(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
+                             self._filter_gain, ncon == 0 and not self._pushes, self._qvel_view, speed_limit)
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:

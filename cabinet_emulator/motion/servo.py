@@ -15,6 +15,7 @@ from .joint import (
     _SampledJointTrajectory, _calculate, _check_goal, _check_position_extrema, _check_start,
     _joint_input,
 )
+from ..jit import jit
 from .rotation import _rotation_vector, exp_with_rate
 
 
@@ -100,20 +101,26 @@ class CartesianServo:
         self._duration, self._t, self._target = float(self._trajectory.duration), 0.0, target
 
     def _nearest_rotation_vector(self, rotation: np.ndarray) -> np.ndarray:
+        # Plain floats: norms of 3-vectors in numpy cost a microsecond each, and a servo is
+        # re-targeted at every step of a learning environment (the same values: numpy's norm of
+        # three numbers is this square root, bit for bit).
         r = _rotation_vector(rotation @ self.start_rotation.T)
-        angle = np.linalg.norm(r)
+        x, y, z = r.tolist()
+        angle = math.sqrt(x * x + y * y + z * z)
         if angle > 1e-9:  # the other representation of the same rotation, r − 2π·r̂
             other = r * (1.0 - 2.0 * math.pi / angle)
-            current = np.array(self._state[0][3:])
-            if np.linalg.norm(other - current) < np.linalg.norm(r - current):
+            a, b, c = self._state[0][3:]
+            u, v, w = other.tolist()
+            if math.sqrt((u - a) ** 2 + (v - b) ** 2 + (w - c) ** 2) < math.sqrt((x - a) ** 2 + (y - b) ** 2 + (z - c) ** 2):
                 return other
         return r
 
     def _reference(self, x, xd) -> CartesianReference:
-        state = np.array((x, xd))
-        rotation, angular_velocity = np.empty((3, 3)), np.empty(3)
-        exp_with_rate(state[0, 3:], state[1, 3:], self.start_rotation, rotation, angular_velocity)
-        return CartesianReference(state[0, :3], rotation, state[1, :3], angular_velocity)
+        # One compiled call fills one array that the four fields view: this runs every tick, where
+        # building arrays from Ruckig's lists one numpy call at a time cost more than the arithmetic.
+        values = np.empty(18)
+        _servo_reference(tuple(x), tuple(xd), self.start_rotation, values)
+        return CartesianReference(values[:3], values[3:12].reshape(3, 3), values[12:15], values[15:])
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
@@ -131,3 +138,14 @@ class CartesianServo:
     @property
     def at_goal(self) -> bool:
         return self._trajectory is None or self._t >= self._duration
+
+
+@jit
+def _servo_reference(x, xd, start_rotation, values):
+    """The servo's TCP reference from Ruckig's state (position and rotation vector, their rates)
+    into ``values``: position, rotation (row-major), linear and angular velocity."""
+    rotation, angular_velocity = values[3:12].reshape((3, 3)), values[15:]
+    exp_with_rate(x[3:], xd[3:], start_rotation, rotation, angular_velocity)
+    for i in range(3):
+        values[i] = x[i]
+        values[12 + i] = xd[i]
