@@ -16,12 +16,14 @@ that leaves and refuses any other that connects.
 
 from __future__ import annotations
 
+import atexit
 import errno
 import logging
 import select
 import socket
 import threading
 import time
+import weakref
 from typing import Iterable, Optional, Tuple
 
 from libiiwa.link import CallLink, PeerFilter, listening_socket
@@ -36,6 +38,19 @@ DIAL_TIMEOUT = 2.0
 #: Command frames read at once: a peer that sends frames back to back gets them answered back to
 #: back, not one per batch of ticks.
 READ_AHEAD = 16
+
+
+#: Servers serving in a thread of their own (start()); their threads hold them while they run.
+_SERVING_IN_THREADS: "weakref.WeakSet[CabinetServer]" = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_threads_at_exit() -> None:
+    """An in-process emulator left running when the interpreter exits is stopped here. Its loop
+    thread is a daemon thread, which Python would freeze mid-loop: whatever it holds would never be
+    freed, and the extension modules would report those objects as leaked."""
+    for server in list(_SERVING_IN_THREADS):
+        server.stop()
 
 
 def _peer_gone(sock: socket.socket) -> bool:
@@ -135,6 +150,7 @@ class CabinetServer:
         self._prepare()
         self._thread = threading.Thread(target=self._loop, name="cabinet-server", daemon=True)
         self._thread.start()
+        _SERVING_IN_THREADS.add(self)
 
     def serve_forever(self) -> None:
         """Serve in the calling thread until stop()."""

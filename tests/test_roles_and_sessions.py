@@ -491,3 +491,30 @@ def test_an_inline_peer_on_a_running_clock_waits_for_its_synchronous_motion():
         state = iiwa.state()
         assert not state.has_active_motion
         assert np.allclose(state.joint_position, start + [0.3, 0, 0, 0, 0, 0, 0], atol=1e-3)
+
+
+_LEFT_RUNNING = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from cabinet_emulator import Emulator
+emulator = Emulator(clock="manual").start()
+iiwa = emulator.client()
+from libiiwa import ControlInterface
+iiwa.set_control_interface(ControlInterface.CONTROL_INTERFACE_SERVO)   # a joint servo keeps a Ruckig plan alive
+iiwa.command_joint_position(emulator.arm.q + 0.01)
+emulator.advance(0.05)
+print("left running", flush=True)
+"""
+
+
+def test_an_emulator_left_running_at_exit_is_stopped_and_frees_what_it_holds():
+    """A script that ends without closing its in-process emulator (its loop in a daemon thread,
+    a servo plan alive) exits at once and cleanly: no extension module reports leaked objects."""
+    import os
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    done = subprocess.run([sys.executable, "-c", _LEFT_RUNNING, root], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "left running" in done.stdout
+    assert "leaked" not in done.stderr, done.stderr[-2000:]
