@@ -2,7 +2,8 @@
 
 A set-up is reachable when one joint configuration, within the joint limits and free of collisions
 (the arm with itself, the table and the base's outside), seats the cube, and the arm can follow the
-cube along the slot until it is clear of it (checked at a few points, each solved from the last).
+cube along the slot until it is clear of it: free of collisions at a few points (each solved from
+the last), and in the servo's own small steps.
 The solution comes from the controller's own model (Pinocchio IK), as a robot's reset would, and
 the collisions from the plant's (MuJoCo), so what is reachable here is reachable in the simulation.
 
@@ -27,9 +28,17 @@ __all__ = ["Seat", "Seating", "Unreachable", "ROLLS"]
 
 #: Base rolls tried in turn (degrees) when a scenario leaves the roll open.
 ROLLS = (0.0, 45.0, 22.5, 67.5)
-# Points along the way out at which the arm must still reach the cube (beyond the mouth by this).
+# Points along the way out at which the arm must still reach the cube without a collision (beyond
+# the mouth by this).
 _PATH_POINTS = 4
 _PATH_BEYOND = 0.02  # m
+# The way out is followed as the Cartesian servo's tracking follows it (motion/tracking.py): IK in
+# steps of about what it moves between two of its solutions (1.5 mm at the environments' 1 m/s),
+# each seeded with the first-order prediction, to its tolerance. Solved only at a few points, an IK
+# finds configurations the servo never reaches (another swivel of the elbow), and seats were taken
+# whose way out drives A6 into its limit 2 cm out of the slot.
+_PATH_STEP = 0.002   # m
+_PATH_TOLERANCE = 1e-8   # m and rad, CartesianToJoint's
 # The 7th axis leaves the elbow free to swivel about the shoulder-wrist line. An IK left to itself
 # picks the swivel nearest its seed, often the elbow straight up, where A2 is near 0 (A1 and A3 in
 # line: a singularity). So each seed puts the elbow at a chosen swivel angle (from straight up,
@@ -97,6 +106,10 @@ class Seating:
         raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")
 
     def _path_blocked(self, q, seat, rotation, direction, travel) -> Optional[str]:
+        return self._path_blocked_at_points(q, seat, rotation, direction, travel) or \
+            self._path_blocked_in_steps(q, seat, rotation, direction, travel)
+
+    def _path_blocked_at_points(self, q, seat, rotation, direction, travel) -> Optional[str]:
         for s in np.linspace(0.0, travel, _PATH_POINTS + 1)[1:]:
             previous, q = q, self.model.ik(seat + s * direction, rotation, q)
             if q is None or float(np.abs(q - previous).max()) > _PATH_JUMP:
@@ -104,6 +117,13 @@ class Seating:
             collision = _singular(q) or self._collision(q)
             if collision:
                 return f"{collision} {1000 * s:.0f} mm out of the seat"
+        return None
+
+    def _path_blocked_in_steps(self, q, seat, rotation, direction, travel) -> Optional[str]:
+        _, reached = self.model.ik_along_line(seat, direction, travel, rotation, q, step=_PATH_STEP,
+                                              tolerance=_PATH_TOLERANCE, max_jump=_PATH_JUMP)
+        if reached < travel:
+            return f"the arm cannot follow the cube {1000 * reached:.0f} mm out of its seat"
         return None
 
     def _collision(self, q) -> Optional[str]:

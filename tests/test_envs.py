@@ -216,6 +216,17 @@ def test_baseline_extracts_an_easy_set_up_and_not_a_jammed_one(make_env):
     assert not hard[-1]["extracted"], "no clearance and μ = 1: the cube jams (here: the force stop)"
 
 
+@pytest.mark.parametrize("polar, azimuth", [(90.0, 45.0), (150.0, 35.0)])
+def test_a_seated_cube_can_be_pulled_out_as_far_as_the_servo_goes(make_env, polar, azimuth):
+    """Set-ups whose first seat drives A6 into its limit about 2 cm out of the slot (the servo then
+    stops with a motion error, though an IK solved only at a few points of the way out finds the
+    elbow swivelled): the seat is checked along the way in the servo's own small steps, so another
+    one is taken and the baseline extracts without a motion error."""
+    env = make_env(max_episode_steps=100)
+    _, _, infos, terminated, _ = run(env, Baseline(), dict(gap=1e-3, friction=0.0, polar=polar, azimuth=azimuth))
+    assert terminated and infos[-1]["stop"] == "extracted", infos[-1]["stop"]
+
+
 def test_a_push_straight_into_the_base_ends_with_the_force_stop(make_env):
     env = make_env(max_episode_steps=30)
     _, _, infos, terminated, _ = run(env, Along(-1.0), MEDIUM)

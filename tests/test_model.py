@@ -210,6 +210,26 @@ def test_ik_from_the_previous_tick_takes_one_or_two_iterations():
         assert q is not None and m.last_ik_iterations <= 2
 
 
+def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
+    m = RobotModel()
+    m.set_tool(make_tool())
+    q0 = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
+    p, R = m.tcp_pose(q0)
+    direction = np.array([0.0, 0.6, -0.8])
+    q, reached = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
+    assert reached == 0.1
+    p_end, R_end = m.tcp_pose(q)
+    assert np.linalg.norm(p_end - (p + 0.1 * direction)) <= 1e-8
+    assert np.linalg.norm(pin.log3(R_end @ R.T)) <= 1e-8
+    # Straight away from the base, 2 m: it stops short, near the stretched arm (A4 within a few
+    # degrees of straight; here 0.14 m on, 0.92 m from the base origin), at a pose on the line.
+    out = p / np.linalg.norm(p)
+    q, reached = m.ik_along_line(p, out, 2.0, R, q0, step=0.002)
+    assert 0.05 < reached < 0.5
+    assert abs(q[3]) < np.radians(15.0)
+    assert np.linalg.norm(m.tcp_pose(q)[0] - (p + reached * out)) <= 1e-8
+
+
 def test_ik_reports_unreachable_poses():
     m = RobotModel()
     assert m.ik(np.array([2.0, 0.0, 0.5]), np.eye(3), np.zeros(7), max_iterations=50) is None

@@ -401,6 +401,35 @@ def ik(chain, tool, target_rotation, target_position, q_seed, q_min, q_max, tol_
     return q, max_iterations, False
 
 
+@jit
+def ik_along_line(chain, tool, rotation, start, direction, length, steps, q_start, q_min, q_max, tol2, locked,
+                  max_step, max_jump):
+    """Follow the TCP from ``start`` along ``direction`` for ``length`` (m) at a fixed rotation, in
+    ``steps`` equal steps, each IK seeded with the first-order prediction from the two solutions
+    before it (as a servo's tracking is). Returns how far (m) it got: ``length`` when every step
+    converged within ``max_jump`` (rad) of the last; (q, that distance)."""
+    n = q_start.shape[0]
+    q, previous, seed, target = q_start.copy(), q_start.copy(), np.empty(n), np.empty(3)
+    for k in range(1, steps + 1):
+        s = length * k / steps
+        for i in range(n):
+            seed[i] = q[i] + (q[i] - previous[i])
+        for r in range(3):
+            target[r] = start[r] + s * direction[r]
+        solution, _, converged = ik(chain, tool, rotation, target, seed, q_min, q_max, tol2, tol2, 100, locked,
+                                    max_step)
+        if not converged:
+            return q, length * (k - 1) / steps
+        jump = 0.0
+        for i in range(n):
+            jump = max(jump, abs(solution[i] - q[i]))
+        if jump > max_jump:
+            return q, length * (k - 1) / steps
+        previous[:] = q
+        q[:] = solution
+    return q, length
+
+
 def kinematics_size(n: int) -> int:
     """How many values ``kinematics_views`` carves out of a scratch array, for n joints."""
     return 9 * n + 9 * (n + 1) + 3 * (n + 1) + 6 * n + 6 * n
