@@ -69,3 +69,14 @@ def test_example_runs(emulator, name):
     for word in EXPECTED[name]:
         assert word in run.stdout, f"{name}: {word!r} missing from its output:\n{run.stdout}"
     assert emulator.process.poll() is None, f"the daemon died during {name}:\n{emulator.log()}"
+
+
+@pytest.mark.parametrize("module", ["cabinet_emulator", "examples.overlay_study", "iiwa_envs.train",
+                                    "iiwa_envs.evaluate", "iiwa_envs.rollout"])
+def test_every_command_explains_itself(module):
+    """``--help`` of each command-line program prints its options (argparse formats help texts with
+    %, so a description with a bare "±15 %" in it broke the overlay study's)."""
+    done = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": ROOT}, timeout=120)
+    assert done.returncode == 0, done.stderr[-1500:]
+    assert "usage:" in done.stdout and "--" in done.stdout

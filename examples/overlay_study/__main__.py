@@ -53,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="time constant of a first-order filter on the robot's force estimate (default 0: raw)")
     p.add_argument("--variability", default="none", choices=list(PRESETS), metavar="PRESET",
                    help="run-to-run variability drawn per run, unpaired as on a robot ("
-                        + "; ".join(f"{v.name}: {v.description}" for v in PRESETS.values()) + ")")
+                        + "; ".join(f"{v.name}: {v.description}" for v in PRESETS.values()).replace("%", "%%") + ")")
     p.add_argument("--reading", default="viscous", choices=list(READINGS),
                    help="the thesis' 'damping 250': a viscous coefficient of 250 N·s/m (default), or "
                         "'rotational': rotational stiffness 250 Nm/rad with the default damping ratio 0.7")
