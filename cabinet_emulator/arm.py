@@ -16,13 +16,14 @@ import numpy as np
 
 from libiiwa.transforms import rotation_angle
 
-from .control import PositionController
+from .control import PositionController, _cartesian_law
 from .jit import jit
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
     solve_step,
 )
+from .motion.servo import _servo_reference, reference_of
 
 __all__ = ["Arm"]
 
@@ -259,7 +260,7 @@ class Arm:
         else:
             start_position, start_rotation = servo.reference.position, servo.reference.rotation
             posture = self._tracker.reference.q
-        if np.linalg.norm(position - start_position) <= SERVO_CHECK_STEP[0] and \
+        if _distance(position, start_position) <= SERVO_CHECK_STEP[0] and \
                 rotation_angle(start_rotation, rotation) <= SERVO_CHECK_STEP[1]:
             solve_step(self.model, position, rotation, posture, where="at the servo target")   # one sample: the end
         else:
@@ -291,11 +292,44 @@ class Arm:
     # -- the control cycle ----------------------------------------------------------------------
 
     def tick(self) -> None:
+        if self._following_servo_tick():
+            return
         reference = self._next_reference()
         self.reference = reference
         world, controller = self.world, self.controller
         controller.time = world.time
         world.step(controller.torque(reference, world.position, world.velocity))
+        self._after_step()
+
+    def _following_servo_tick(self) -> bool:
+        """The tick of a moving Cartesian servo under a law that follows the TCP directly (every
+        tick of the learning environments and of the overlay study, but the posture IK's), in
+        fewer steps: the servo's reference, the law and the motors' command in one compiled call
+        (``_servo_law``). The general tick's arithmetic in its order, so the same to the last bit
+        (tests/test_compiled.py runs both). False, having done nothing: another case."""
+        servo, controller = self._cartesian_servo, self.controller
+        if servo is None or self._motion is not None or not controller.follows_cartesian or not servo.moving \
+                or self._ticks_since_ik + 1 >= POSTURE_IK_TICKS:
+            return False
+        x, xd = servo.advance(self.dt)
+        world, model, values = self.world, controller.model, np.empty(18)
+        controller.time = world.time
+        pattern, pattern_time, refresh = controller.tick_inputs()
+        posture = self._tracker.reference
+        controller.report(_servo_law(tuple(x), tuple(xd), servo.start_rotation, values, model.chain, model.tool,
+                                     world.position, world.velocity, posture.q, posture.qd, _ZEROS, pattern,
+                                     pattern_time, *controller.law_arrays, refresh, world.command))
+        servo.reference = reference_of(values)
+        self._ticks_since_ik += 1
+        self.reference = JointReference(posture.q, posture.qd, _ZEROS, servo.reference)
+        world.step_commanded()
+        self._after_step()
+        return True
+
+    def _after_step(self) -> None:
+        """What follows the physics' step in every tick: the law's violations, the stop conditions
+        of a standard motion and the safety supervision."""
+        controller = self.controller
         if controller.violation is not None:
             violation, controller.violation = controller.violation, None
             if self.motion_active and self._breakable or self.servo_active:
@@ -390,6 +424,21 @@ class Arm:
 
 
 @jit
+def _servo_law(x, xd, start_rotation, values, chain, tool, q, qd, ref_q, ref_qd, ref_qdd, pattern, pattern_time,
+               settings, dynamics, work, out, refresh, command):
+    """A Cartesian servo's reference from its Ruckig state into ``values`` (``_servo_reference``),
+    then the Cartesian impedance law towards it (``_cartesian_law``), its torque into the motors'
+    ``command``; returns the law's exceeded-limit bits."""
+    _servo_reference(x, xd, start_rotation, values)
+    exceeded = _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, True, values[:3],
+                              values[3:12].reshape((3, 3)), values[12:15], values[15:], pattern, pattern_time,
+                              settings, dynamics, refresh, work, out)
+    for i in range(command.shape[0]):
+        command[i] = out[0, i]
+    return exceeded
+
+
+@jit
 def _near_speed_limit(qd, qdd, commanded, dt, safe_speed, reserve):
     """Bounds over all joints first: on this tick's and the next's speed, and on how much faster
     than commanded a joint may be. Below the lowest thresholds nothing needs a closer look (a
@@ -402,6 +451,12 @@ def _near_speed_limit(qd, qdd, commanded, dt, safe_speed, reserve):
         fastest = max(fastest, abs(qd[i]))
         excess = max(excess, abs(qd[i] - commanded[i]))
     return fastest + change > safe_speed and excess + change > reserve
+
+
+def _distance(a, b) -> float:
+    """|a − b| of two 3-vectors, in plain floats (numpy costs microseconds on three numbers)."""
+    (x, y, z), (u, v, w) = a.tolist(), b.tolist()
+    return math.sqrt((x - u) ** 2 + (y - v) ** 2 + (z - w) ** 2)
 
 
 _ZEROS = np.zeros(7)

@@ -176,13 +176,7 @@ class CartesianImpedanceController(Controller):
 
     def torque(self, reference, q, qd):
         model, cartesian = self.model, reference.cartesian
-        pattern, pattern_time = _NO_PATTERN, 0.0
-        if self.pattern_start is not None and self.pattern is not None:
-            pattern, pattern_time = self.pattern.parameters, self.time - self.pattern_start
-        refresh = self._ticks_to_update <= 0
-        if refresh:
-            self._ticks_to_update = MODEL_UPDATE_TICKS
-        self._ticks_to_update -= 1
+        pattern, pattern_time, refresh = self.tick_inputs()
         if cartesian is None:
             exceeded = _cartesian_law(model.chain, model.tool, q, qd, reference.q, reference.qd, reference.qdd,
                                       False, _ZERO3, _EYE3, _ZERO3, _ZERO3, pattern, pattern_time, self._settings,
@@ -192,6 +186,29 @@ class CartesianImpedanceController(Controller):
                                       True, cartesian.position, cartesian.rotation, cartesian.linear_velocity,
                                       cartesian.angular_velocity, pattern, pattern_time, self._settings, self._dynamics,
                                       refresh, self._work, self._out)
+        self.report(exceeded)
+        return self._out[0]
+
+    def tick_inputs(self):
+        """(overlay parameters, the overlay's time, whether Λ and the projector are refreshed) for
+        this tick's law; counts the tick towards the next refresh."""
+        pattern, pattern_time = _NO_PATTERN, 0.0
+        if self.pattern_start is not None and self.pattern is not None:
+            pattern, pattern_time = self.pattern.parameters, self.time - self.pattern_start
+        refresh = self._ticks_to_update <= 0
+        if refresh:
+            self._ticks_to_update = MODEL_UPDATE_TICKS
+        self._ticks_to_update -= 1
+        return pattern, pattern_time, refresh
+
+    @property
+    def law_arrays(self):
+        """The law's own arrays (settings, pose-dependent dynamics, scratch, output), for a caller
+        that runs ``_cartesian_law`` inside a compiled function of its own (the arm's servo tick)."""
+        return self._settings, self._dynamics, self._work, self._out
+
+    def report(self, exceeded: int) -> None:
+        """Name the violation of the limits ``_cartesian_law`` found exceeded (its bits), if any."""
         if exceeded:
             # As checked in this order, the last one found names the violation.
             if exceeded >> 12:
@@ -200,7 +217,6 @@ class CartesianImpedanceController(Controller):
                 self.violation = f"maximum Cartesian velocity exceeded on {_dofs(exceeded >> 6 & 63)}"
             elif self.stop_on_max_force:
                 self.violation = f"maximum control force exceeded on {_dofs(exceeded & 63)}"
-        return self._out[0]
 
     @property
     def last_deviation(self) -> np.ndarray:

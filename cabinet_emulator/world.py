@@ -269,7 +269,7 @@ class World:
         self._qvel_view = d.qvel[self._dof]     # writable: the speed saturation clips it
         self._qfrc_constraint = d.qfrc_constraint
         self._xmat = d.xmat
-        self._ctrl_view = d.ctrl[self._act]
+        self.command = d.ctrl[self._act]
         self.position = d.qpos[self._qadr]
         self.velocity = d.qvel[self._dof]
         self.acceleration = d.qacc[self._dof]
@@ -320,8 +320,16 @@ class World:
     # --------------------------------------------------------------------------- stepping
     def step(self, tau) -> None:
         """Advance one timestep under joint torques `tau` (Nm), clipped to ±tau_max."""
+        self.command[:] = tau     # the actuators' ctrlrange and forcerange clamp it to ±tau_max
+        self.step_commanded()
+
+    #: The motors' torque command (Nm, a live view of MuJoCo's controls): a compiled law may write
+    #: it directly, then step_commanded() advances under it.
+    command: np.ndarray
+
+    def step_commanded(self) -> None:
+        """Advance one timestep under the torques in ``command``."""
         m, d = self.mj_model, self.mj_data
-        self._ctrl_view[:] = tau     # the actuators' ctrlrange and forcerange clamp it to ±tau_max
         for hook in self._hooks:
             hook()
         if self._pushes or self._pushes_applied:

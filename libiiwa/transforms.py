@@ -108,8 +108,13 @@ def quaternion_to_abc(quaternion, format: str = "xyzw", degrees: bool = False) -
 
 def rotation_angle(r1, r2) -> float:
     """Angle in radians of the rotation that takes r1 to r2."""
-    relative = np.asarray(r1).T @ np.asarray(r2)
-    return math.acos(max(-1.0, min(1.0, (np.trace(relative) - 1.0) / 2.0)))
+    # trace(r1ᵀ·r2) = Σ r1_ij·r2_ij, in plain floats: a matrix product of 3×3 costs ten times more.
+    a = np.asarray(r1, dtype=np.float64).ravel().tolist()
+    b = np.asarray(r2, dtype=np.float64).ravel().tolist()
+    if len(a) != 9 or len(b) != 9:
+        raise ValueError("rotation matrices are 3×3")
+    trace = sum(x * y for x, y in zip(a, b))
+    return math.acos(max(-1.0, min(1.0, (trace - 1.0) / 2.0)))
 
 
 def _check_format(format: str) -> None:

@@ -90,3 +90,52 @@ def test_numba_finds_a_place_for_this_checkout():
     from cabinet_emulator import jit
 
     assert jit._numba_finds_a_place()
+
+
+def _servo_tick_run(fast: bool):
+    """A hash of the slot's extraction (benchmarks/scenarios.py) and of an extraction episode with
+    the Lissajous overlay and the force filter (iiwa_envs), with Arm's servo tick taken or not;
+    and how many ticks took it."""
+    import hashlib
+    import sys
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import gymnasium
+    import iiwa_envs  # noqa: F401  (registers the environments)
+    from iiwa_envs.baseline import full_length_step
+    from scenarios import slot_cabinet, slot_step
+
+    digest, taken = hashlib.sha256(), [0]
+
+    def choosing(arm):
+        servo_tick = arm._following_servo_tick
+
+        def choose() -> bool:
+            done = fast and servo_tick()
+            taken[0] += done
+            return done
+        arm._following_servo_tick = choose
+
+    cabinet, rng = slot_cabinet(), np.random.default_rng(3)
+    choosing(cabinet.arm)
+    for _ in range(20):
+        slot_step(cabinet, rng)
+        digest.update(cabinet.world.q.tobytes() + cabinet.world.qd.tobytes() + cabinet.world.external_torque().tobytes())
+    env = gymnasium.make("libiiwa/Extraction-v0", max_episode_steps=12)
+    env.reset(seed=5, options=dict(gap=0.25e-3, friction=0.5, polar=60.0, azimuth=30.0))
+    clock = env.unwrapped.cell.emulator.cabinet.clock
+    choosing(env.unwrapped.cell.emulator.arm)
+    before = clock.ticks
+    for _ in range(12):
+        observation, *_ = env.step(full_length_step(env.unwrapped.frame.opening_direction))
+        digest.update(observation.tobytes())
+    ticks = cabinet.clock.ticks + clock.ticks - before
+    env.close()
+    return digest.hexdigest(), taken[0], ticks
+
+
+def test_the_servo_tick_is_the_general_tick_to_the_last_bit():
+    """Arm's one-call tick of a moving Cartesian servo (learning and the overlay study take it at
+    most ticks) gives the general tick's run exactly."""
+    general, fast = _servo_tick_run(False), _servo_tick_run(True)
+    assert general[1] == 0 and fast[1] > 0.5 * fast[2], f"the servo tick took {fast[1]} of {fast[2]} ticks"
+    assert fast[0] == general[0]

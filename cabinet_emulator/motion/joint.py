@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import ruckig
 
@@ -11,11 +13,27 @@ from .base import (
 )
 
 
+# One generator per number of axes and thread: an offline calculate() keeps nothing between calls
+# but works in the generator's buffers, and a servo re-plans at every target (a learning
+# environment's every step), where making a generator cost a fifth of the plan.
+_GENERATORS = threading.local()
+
+
+def _generator(dofs: int) -> ruckig.Ruckig:
+    generators = getattr(_GENERATORS, "by_axes", None)
+    if generators is None:
+        generators = _GENERATORS.by_axes = {}
+    generator = generators.get(dofs)
+    if generator is None:
+        generator = generators[dofs] = ruckig.Ruckig(dofs)
+    return generator
+
+
 def _calculate(inp: ruckig.InputParameter, dofs: int) -> ruckig.Trajectory:
     trajectory = ruckig.Trajectory(dofs)
     try:
         try:
-            result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
+            result = _generator(dofs).calculate(inp, trajectory)
         except ruckig.RuckigError:
             if not all(v > 0 for v in inp.max_jerk):
                 raise
@@ -23,7 +41,7 @@ def _calculate(inp: ruckig.InputParameter, dofs: int) -> ruckig.Trajectory:
             # a 2 mm step from rest at a = 10 m/s², j = 1000 m/s³, where 2a³/j² = 2 mm exactly). A
             # jerk limit one part in a million lower moves off the boundary and changes nothing else.
             inp.max_jerk = [v * (1.0 - 1e-6) for v in inp.max_jerk]
-            result = ruckig.Ruckig(dofs).calculate(inp, trajectory)
+            result = _generator(dofs).calculate(inp, trajectory)
     except ruckig.RuckigError as error:  # raised for inputs it refuses, e.g. a zero limit
         raise InvalidMotionParameter(f"trajectory generator refused the input: {error}") from None
     except ValueError as error:  # a result code the binding cannot name: −101, the motion would last too long

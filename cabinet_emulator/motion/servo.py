@@ -120,24 +120,42 @@ class CartesianServo:
         # building arrays from Ruckig's lists one numpy call at a time cost more than the arithmetic.
         values = np.empty(18)
         _servo_reference(tuple(x), tuple(xd), self.start_rotation, values)
-        return CartesianReference(values[:3], values[3:12].reshape(3, 3), values[12:15], values[15:])
+        return reference_of(values)
+
+    @property
+    def moving(self) -> bool:
+        """A target is set and not reached yet: the reference changes with the next step."""
+        return self._trajectory is not None and self._t < self._duration
+
+    def advance(self, dt: float):
+        """Move the plan on by dt: the new Ruckig state (position and rotation vector, their
+        rates: two lists of 6), or None when resting at the target (the reference stays). The
+        caller makes the reference of that state (``step`` does)."""
+        was_at_goal = self._t >= self._duration
+        self._t += dt
+        if was_at_goal:
+            return None
+        if self._t >= self._duration:
+            self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
+        else:
+            self._state = self._trajectory.at_time(self._t)
+        return self._state[0], self._state[1]
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
-            was_at_goal = self._t >= self._duration
-            self._t += dt
-            if was_at_goal:
-                return self.reference      # resting at the target: the reference no longer changes
-            if self._t >= self._duration:
-                self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
-            else:
-                self._state = self._trajectory.at_time(self._t)
-            self.reference = self._reference(*self._state[:2])
+            state = self.advance(dt)
+            if state is not None:
+                self.reference = self._reference(*state)
         return self.reference
 
     @property
     def at_goal(self) -> bool:
         return self._trajectory is None or self._t >= self._duration
+
+
+def reference_of(values: np.ndarray) -> CartesianReference:
+    """The CartesianReference whose fields view ``values`` as ``_servo_reference`` fills it."""
+    return CartesianReference(values[:3], values[3:12].reshape(3, 3), values[12:15], values[15:])
 
 
 @jit
