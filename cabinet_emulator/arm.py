@@ -292,7 +292,8 @@ class Arm:
     # -- the control cycle ----------------------------------------------------------------------
 
     def tick(self) -> None:
-        if self._following_servo_tick():
+        # Tested here, not in the method: a PTP or a hold pays no extra call per tick for it.
+        if self._cartesian_servo is not None and self._following_servo_tick():
             return
         reference = self._next_reference()
         self.reference = reference
@@ -306,9 +307,10 @@ class Arm:
         tick of the learning environments and of the overlay study, but the posture IK's), in
         fewer steps: the servo's reference, the law and the motors' command in one compiled call
         (``_servo_law``). The general tick's arithmetic in its order, so the same to the last bit
-        (tests/test_compiled.py runs both). False, having done nothing: another case."""
+        (tests/test_compiled.py runs both). A Cartesian servo must exist; False, having done
+        nothing: another case."""
         servo, controller = self._cartesian_servo, self.controller
-        if servo is None or self._motion is not None or not controller.follows_cartesian or not servo.moving \
+        if self._motion is not None or not controller.follows_cartesian or not servo.moving \
                 or self._ticks_since_ik + 1 >= POSTURE_IK_TICKS:
             return False
         x, xd = servo.advance(self.dt)

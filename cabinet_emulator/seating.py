@@ -106,6 +106,9 @@ class Seating:
         raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")
 
     def _path_blocked(self, q, seat, rotation, direction, travel) -> Optional[str]:
+        # Both checks, not the stepped one alone: the points' check also looks for collisions, and
+        # taken alone the stepped one would admit seats the points' check refused for good reason
+        # (tried: polar 50°, azimuth 60° then got a seat that jams at 56 % of the way out).
         return self._path_blocked_at_points(q, seat, rotation, direction, travel) or \
             self._path_blocked_in_steps(q, seat, rotation, direction, travel)
 
