@@ -3,7 +3,8 @@
 A set-up is reachable when one joint configuration, within the joint limits and free of collisions
 (the arm with itself, the table and the base's outside), seats the cube, and the arm can follow the
 cube along the slot until it is clear of it: free of collisions at a few points (each solved from
-the last), and in the servo's own small steps.
+the last), and in the servo's own small steps. Among the seats that qualify, one whose way out
+keeps the joints clear of their limits is preferred.
 The solution comes from the controller's own model (Pinocchio IK), as a robot's reset would, and
 the collisions from the plant's (MuJoCo), so what is reachable here is reachable in the simulation.
 
@@ -49,6 +50,13 @@ SWIVELS = tuple(np.radians([60.0, -60.0, 120.0, -120.0, 0.0, 180.0]))
 _SINGULAR = math.radians(10.0)
 # Largest joint change between two of the path's points (a few cm apart): more is a flip.
 _PATH_JUMP = 0.5   # rad
+# A seat whose way out keeps every joint this far from its limits is taken at once; otherwise the
+# candidate whose way out keeps the largest margin. Pressed a fraction of a millimetre off the
+# slot's axis, the arm takes joints a little beyond the axis' own path, and a way out that grazes
+# a limit (polar 60°, azimuth 60°: A6 at 97 % of its travel) stops there with a motion error.
+# Required outright, a margin rejects set-ups that extract fine (all of polar 180°), so it is a
+# preference only.
+_PATH_MARGIN = math.radians(1.0)
 
 
 class Unreachable(RuntimeError):
@@ -89,7 +97,7 @@ class Seating:
         # depend on the set-ups before it, and episodes replay to the last digit.
         wrist = seat + self._arm.offset * direction
         seeds = [self._arm.elbow_seed(wrist, swivel) for swivel in SWIVELS]
-        collision = None
+        collision, best = None, None
         for base_roll in rolls:
             for turn in (0.0, 90.0, 180.0, 270.0):
                 rotation = seat_rotation(direction, base_roll + turn)
@@ -98,19 +106,30 @@ class Seating:
                     q = self.model.ik(seat, rotation, seed, locked=(0, 1))
                     if q is None:
                         continue
-                    collision = (_singular(q) or self._collision(q)
-                                 or self._path_blocked(q, seat, rotation, direction, travel))
-                    if collision is None:
-                        return Seat(q, rotation, base_roll % 90.0)
+                    collision, margin = self._blocked(q, seat, rotation, direction, travel)
+                    if collision is not None:
+                        continue
+                    candidate = Seat(q, rotation, base_roll % 90.0)
+                    if margin >= _PATH_MARGIN:
+                        return candidate
+                    if best is None or margin > best[0]:
+                        best = (margin, candidate)
+        if best is not None:
+            self.base.place(seat, best[1].rotation, gap, friction)
+            return best[1]
         what = f"roll {roll}°" if roll is not None else f"any roll of {list(ROLLS)}°"
         raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")
 
-    def _path_blocked(self, q, seat, rotation, direction, travel) -> Optional[str]:
+    def _blocked(self, q, seat, rotation, direction, travel) -> tuple[Optional[str], float]:
+        """(why the arm cannot hold the cube at q and follow it out, or None; the smallest distance
+        (rad) of a joint from its limits on the way out)."""
+        collision = _singular(q) or self._collision(q) or self._path_blocked_at_points(q, seat, rotation, direction, travel)
+        if collision is not None:
+            return collision, -math.inf
         # Both checks, not the stepped one alone: the points' check also looks for collisions, and
         # taken alone the stepped one would admit seats the points' check refused for good reason
         # (tried: polar 50°, azimuth 60° then got a seat that jams at 56 % of the way out).
-        return self._path_blocked_at_points(q, seat, rotation, direction, travel) or \
-            self._path_blocked_in_steps(q, seat, rotation, direction, travel)
+        return self._path_blocked_in_steps(q, seat, rotation, direction, travel)
 
     def _path_blocked_at_points(self, q, seat, rotation, direction, travel) -> Optional[str]:
         for s in np.linspace(0.0, travel, _PATH_POINTS + 1)[1:]:
@@ -122,12 +141,12 @@ class Seating:
                 return f"{collision} {1000 * s:.0f} mm out of the seat"
         return None
 
-    def _path_blocked_in_steps(self, q, seat, rotation, direction, travel) -> Optional[str]:
-        _, reached = self.model.ik_along_line(seat, direction, travel, rotation, q, step=_PATH_STEP,
-                                              tolerance=_PATH_TOLERANCE, max_jump=_PATH_JUMP)
+    def _path_blocked_in_steps(self, q, seat, rotation, direction, travel) -> tuple[Optional[str], float]:
+        _, reached, margin = self.model.ik_along_line(seat, direction, travel, rotation, q, step=_PATH_STEP,
+                                                      tolerance=_PATH_TOLERANCE, max_jump=_PATH_JUMP)
         if reached < travel:
-            return f"the arm cannot follow the cube {1000 * reached:.0f} mm out of its seat"
-        return None
+            return f"the arm cannot follow the cube {1000 * reached:.0f} mm out of its seat", margin
+        return None, margin
 
     def _collision(self, q) -> Optional[str]:
         """A contact of the arm (other than the cube inside its slot) at q, named, or None."""

@@ -227,6 +227,16 @@ def test_a_seated_cube_can_be_pulled_out_as_far_as_the_servo_goes(make_env, pola
     assert terminated and infos[-1]["stop"] == "extracted", infos[-1]["stop"]
 
 
+def test_a_seat_whose_way_out_grazes_a_joint_limit_is_passed_over_for_one_with_a_margin(make_env):
+    """Polar 60°, azimuth 60°: the first seat that passes every check leads A6 within a fraction of
+    a degree of its limit on the way out, and the arm, pressed a little off the slot's axis,
+    reaches the limit and stops with a motion error near the end (μ 0.5, 1 mm). Another candidate
+    keeps a margin and is preferred: the baseline extracts."""
+    env = make_env(max_episode_steps=100)
+    _, _, infos, terminated, _ = run(env, Baseline(), dict(gap=1e-3, friction=0.5, polar=60.0, azimuth=60.0))
+    assert terminated and infos[-1]["stop"] == "extracted", infos[-1]["stop"]
+
+
 def test_a_push_straight_into_the_base_ends_with_the_force_stop(make_env):
     env = make_env(max_episode_steps=30)
     _, _, infos, terminated, _ = run(env, Along(-1.0), MEDIUM)

@@ -216,15 +216,22 @@ def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
     q0 = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
     p, R = m.tcp_pose(q0)
     direction = np.array([0.0, 0.6, -0.8])
-    q, reached = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
+    q, reached, margin = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
     assert reached == 0.1
     p_end, R_end = m.tcp_pose(q)
     assert np.linalg.norm(p_end - (p + 0.1 * direction)) <= 1e-8
     assert np.linalg.norm(pin.log3(R_end @ R.T)) <= 1e-8
+    # The margin is the closest any joint comes to a limit over the steps, as stepping it here says.
+    previous, current, closest = q0, q0, np.inf
+    for k in range(1, 51):
+        previous, current = current, m.ik(p + 0.1 * k / 50 * direction, R, 2 * current - previous,
+                                          position_tolerance=1e-8, rotation_tolerance=1e-8)
+        closest = min(closest, (current - m.q_min).min(), (m.q_max - current).min())
+    assert 0.0 < margin == pytest.approx(closest, abs=1e-6)
     # Straight away from the base, 2 m: it stops short, near the stretched arm (A4 within a few
     # degrees of straight; here 0.14 m on, 0.92 m from the base origin), at a pose on the line.
     out = p / np.linalg.norm(p)
-    q, reached = m.ik_along_line(p, out, 2.0, R, q0, step=0.002)
+    q, reached, _ = m.ik_along_line(p, out, 2.0, R, q0, step=0.002)
     assert 0.05 < reached < 0.5
     assert abs(q[3]) < np.radians(15.0)
     assert np.linalg.norm(m.tcp_pose(q)[0] - (p + reached * out)) <= 1e-8

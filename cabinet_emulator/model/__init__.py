@@ -182,7 +182,8 @@ class RobotModel:
         the unit vector ``direction`` at ``rotation``, solved as a servo tracks it: IK in steps of
         at most ``step``, each seeded with the first-order prediction from the solutions before,
         to ``tolerance``, no joint moving more than ``max_jump`` rad in a step. Returns (q where it
-        stopped, that distance). One compiled call for the whole line."""
+        stopped, that distance, the smallest distance (rad) of a joint from its limits on the way).
+        One compiled call for the whole line."""
         steps = max(1, int(np.ceil(length / step)))
         return _chain.ik_along_line(
             self.chain, self.tool, np.asarray(rotation, dtype=np.float64), np.asarray(start, dtype=np.float64),

@@ -406,10 +406,12 @@ def ik_along_line(chain, tool, rotation, start, direction, length, steps, q_star
                   max_step, max_jump):
     """Follow the TCP from ``start`` along ``direction`` for ``length`` (m) at a fixed rotation, in
     ``steps`` equal steps, each IK seeded with the first-order prediction from the two solutions
-    before it (as a servo's tracking is). Returns how far (m) it got: ``length`` when every step
-    converged within ``max_jump`` (rad) of the last; (q, that distance)."""
+    before it (as a servo's tracking is). Returns (q where it stopped, how far (m) it got: ``length``
+    when every step converged within ``max_jump`` (rad) of the last, the smallest distance (rad) of
+    any joint from its limits over the steps solved)."""
     n = q_start.shape[0]
     q, previous, seed, target = q_start.copy(), q_start.copy(), np.empty(n), np.empty(3)
+    margin = np.inf
     for k in range(1, steps + 1):
         s = length * k / steps
         for i in range(n):
@@ -419,15 +421,17 @@ def ik_along_line(chain, tool, rotation, start, direction, length, steps, q_star
         solution, _, converged = ik(chain, tool, rotation, target, seed, q_min, q_max, tol2, tol2, 100, locked,
                                     max_step)
         if not converged:
-            return q, length * (k - 1) / steps
+            return q, length * (k - 1) / steps, margin
         jump = 0.0
         for i in range(n):
             jump = max(jump, abs(solution[i] - q[i]))
         if jump > max_jump:
-            return q, length * (k - 1) / steps
+            return q, length * (k - 1) / steps, margin
         previous[:] = q
         q[:] = solution
-    return q, length
+        for i in range(n):
+            margin = min(margin, q[i] - q_min[i], q_max[i] - q[i])
+    return q, length, margin
 
 
 def kinematics_size(n: int) -> int:
