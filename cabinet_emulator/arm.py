@@ -16,14 +16,16 @@ import numpy as np
 
 from libiiwa.transforms import rotation_angle
 
-from .control import PositionController, _cartesian_law
+from .control import MODEL_UPDATE_TICKS, PositionController, _cartesian_law
 from .jit import jit
+from .world import _saturate, _sense
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
     solve_step,
 )
 from .motion.servo import _servo_reference, reference_of
+from .native import mj_step
 
 __all__ = ["Arm"]
 
@@ -105,6 +107,10 @@ class Arm:
         self._safe_speed_min = min(self._safe_speed_list)
         self._speed_reserve_min = min(self._speed_reserve_list)
         self._safety_braking = False
+        # The compiled servo loop's inputs and outputs, allocated once.
+        self._ahead = np.empty((POSTURE_IK_TICKS, 12))
+        self._loop_state = np.zeros(3, dtype=np.int64)   # refresh countdown, world quiet, exceeded bits
+        self._times = np.zeros(1)                         # the last tick's start time
 
     # -- measurements ---------------------------------------------------------------------------
 
@@ -302,6 +308,67 @@ class Arm:
         world.step(controller.torque(reference, world.position, world.velocity))
         self._after_step()
 
+    def run_ticks(self, count: int) -> None:
+        """``count`` control cycles, the same as ``count`` calls of ``tick()``: a moving Cartesian
+        servo under a law that follows the TCP runs its ticks between two posture IKs in one
+        compiled loop (``_servo_ticks``), the others run one at a time."""
+        while count > 0:
+            done = self._loop_servo_ticks(count) if self._cartesian_servo is not None else 0
+            if done == 0:
+                self.tick()
+                done = 1
+            count -= done
+
+    def _loop_servo_ticks(self, count: int) -> int:
+        """Up to ``count`` ticks of ``_following_servo_tick`` in one compiled call, with MuJoCo's
+        step called from there (``native``); returns how many ran (0: none could, the caller
+        ticks). The loop leaves a tick to Python where it needs Python (a limit of the law
+        exceeded, constraint rows other than contacts, a joint near its speed limit), and that
+        tick is finished here as ``_following_servo_tick`` would; tests/test_compiled.py checks
+        that both give the same runs to the last bit."""
+        servo, controller, world = self._cartesian_servo, self.controller, self.world
+        ticks = min(count, POSTURE_IK_TICKS - 1 - self._ticks_since_ik)
+        if ticks < 2 or self._motion is not None or not controller.follows_cartesian or not servo.moving:
+            return 0
+        stepping = world.compiled_stepping()
+        if stepping is None:
+            return 0
+        checkpoint, ahead, n = servo.checkpoint(), self._ahead, 0
+        while n < ticks and servo.moving:           # the servo's states are known ahead: Ruckig's plan
+            x, xd = servo.advance(self.dt)
+            ahead[n, :6], ahead[n, 6:] = x, xd
+            n += 1
+        model, posture = controller.model, self._tracker.reference
+        pattern, pattern_on, pattern_start = controller.overlay_inputs()
+        loop = self._loop_state
+        loop[0], loop[1] = controller.refresh_countdown, world.quiet
+        values = np.empty(18)
+        done, status = _servo_ticks(ahead, n, servo.start_rotation, values, model.chain, model.tool, world.position,
+                                    world.velocity, world.acceleration, posture.q, posture.qd, _ZEROS, pattern,
+                                    pattern_on, pattern_start, *controller.law_arrays, controller.stop_on_max_force,
+                                    world.command, loop,
+                                    self._times, *stepping, self.dt, self._safe_speed_min, self._speed_reserve_min)
+        ticked = done + (status != _LOOP_DONE)      # the last one perhaps unfinished
+        if ticked < n:                              # it stopped early: the servo is where that tick had it
+            servo.restore(checkpoint)
+            for _ in range(ticked):
+                servo.advance(self.dt)
+        controller.time = float(self._times[0])
+        controller.refresh_countdown, world.quiet = int(loop[0]), bool(loop[1])
+        servo.reference = reference_of(values)
+        self._ticks_since_ik += ticked
+        self.reference = JointReference(posture.q, posture.qd, _ZEROS, servo.reference)
+        if status == _LOOP_EXCEEDED:                # before the step: the rest of the tick as in Python
+            controller.report(int(loop[2]))
+            world.step_commanded()
+            self._after_step()
+        elif status == _LOOP_SENSE:                 # stepped, not sensed
+            world.finish_step()
+            self._after_step()
+        elif status == _LOOP_SUPERVISE:             # stepped and sensed, not supervised
+            self._after_step()
+        return ticked
+
     def _following_servo_tick(self) -> bool:
         """The tick of a moving Cartesian servo under a law that follows the TCP directly (every
         tick of the learning environments and of the overlay study, but the posture IK's), in
@@ -438,6 +505,61 @@ def _servo_law(x, xd, start_rotation, values, chain, tool, q, qd, ref_q, ref_qd,
     for i in range(command.shape[0]):
         command[i] = out[0, i]
     return exceeded
+
+
+# How _servo_ticks ended: all its ticks done, or the last one stopped where Python takes over.
+_LOOP_DONE, _LOOP_EXCEEDED, _LOOP_SENSE, _LOOP_SUPERVISE = 0, 1, 2, 3
+
+
+@jit
+def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, ref_q, ref_qd, ref_qdd, pattern,
+                 pattern_on, pattern_start, settings, dynamics, work, out, stop_on_force, command, loop, times, step,
+                 model, data,
+                 counts, time, qfrc_constraint, qfrc_contact, qfrc_push, start, estimate, gain, velocity,
+                 speed_limit, dt, safe_speed, reserve):
+    """``n`` ticks of ``Arm._following_servo_tick`` with the servo's Ruckig states ``ahead`` (rows
+    x, ẋ), World.step_commanded's step and sensing, and the arm's supervision bound, in the same
+    order and arithmetic. ``loop`` carries the law's refresh countdown and the world's quiet
+    flag in and out (and the exceeded bits out, when they name a violation: path deviation,
+    velocity, or the control force with ``stop_on_force``), ``times`` the last tick's start time. Returns
+    (ticks done, how the loop ended: _LOOP_*); unless done, the tick after those is left for
+    Python to finish from where the status says."""
+    countdown, quiet = loop[0], loop[1] != 0
+    for k in range(n):
+        now = time[0]
+        times[0] = now
+        refresh = countdown <= 0
+        if refresh:
+            countdown = MODEL_UPDATE_TICKS
+        countdown -= 1
+        x, xd = ahead[k, :6], ahead[k, 6:]
+        _servo_reference(x, xd, start_rotation, values)
+        exceeded = _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, True, values[:3],
+                                  values[3:12].reshape((3, 3)), values[12:15], values[15:], pattern,
+                                  now - pattern_start if pattern_on else 0.0, settings, dynamics, refresh, work, out)
+        for i in range(command.shape[0]):
+            command[i] = out[0, i]
+        if exceeded >> 6 != 0 or (exceeded != 0 and stop_on_force):
+            loop[0], loop[1], loop[2] = countdown, quiet, exceeded
+            return k, _LOOP_EXCEEDED
+        mj_step(step, model, data)
+        ncon = counts[0]
+        if ncon == 0:
+            if quiet:
+                _saturate(velocity, speed_limit)
+            else:
+                qfrc_contact[:] = 0.0
+                quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
+        elif counts[1] + counts[2] + counts[3] == 0:
+            quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
+        else:
+            loop[0], loop[1] = countdown, quiet
+            return k, _LOOP_SENSE
+        if _near_speed_limit(qd, qdd, ref_qd, dt, safe_speed, reserve):
+            loop[0], loop[1] = countdown, quiet
+            return k, _LOOP_SUPERVISE
+    loop[0], loop[1] = countdown, quiet
+    return n, _LOOP_DONE
 
 
 @jit

@@ -78,7 +78,7 @@ class Cabinet:
         self.arm.monitors.append(lambda arm: self.conditions.any_enabled and self.conditions.check(self.world))
         self.tools = [(str(name), np.asarray(transform, dtype=np.float64)) for name, transform in tools]
         self.settings = Settings()
-        self.clock = make_clock(clock, self.arm.tick, timestep, self.lock)
+        self.clock = make_clock(clock, self.arm.tick, timestep, self.lock, self.arm.run_ticks)
         self._handlers: Dict[int, Callable[[np.ndarray], Optional[float]]] = self._dispatch_table()
         self.last_refusal = ""
         self._owed: Optional[float] = None   # a synchronous motion's reply waits: its time limit [s]

@@ -48,8 +48,13 @@ class Clock:
 
     name = "clock"
 
-    def __init__(self, tick: Callable[[], None], dt: float, lock: threading.RLock) -> None:
+    def __init__(self, tick: Callable[[], None], dt: float, lock: threading.RLock,
+                 ticks: Optional[Callable[[int], None]] = None) -> None:
         self.tick = tick
+        self._given_tick = tick
+        #: Runs a given number of ticks at once (the arm may run several in one compiled loop);
+        #: a batch uses it while ``tick`` is the one given.
+        self.run_ticks = ticks
         self.dt = dt
         self.lock = lock
         self.ticks = 0
@@ -67,8 +72,11 @@ class Clock:
 
     def _batch(self, count: int) -> None:
         with self.lock:
-            for _ in range(count):
-                self.tick()
+            if self.run_ticks is not None and self.tick is self._given_tick:
+                self.run_ticks(count)
+            else:
+                for _ in range(count):
+                    self.tick()
             self.ticks += count
             if self.after_ticks is not None:
                 self.after_ticks()
@@ -103,8 +111,8 @@ class RealtimeClock(Clock):
 
     name = "realtime"
 
-    def __init__(self, tick, dt, lock) -> None:
-        super().__init__(tick, dt, lock)
+    def __init__(self, tick, dt, lock, ticks=None) -> None:
+        super().__init__(tick, dt, lock, ticks)
         self.overruns = 0        # times the simulation fell behind and skipped ahead
         self._origin: Optional[float] = None
         self._done = 0           # ticks since the origin, counting skipped ones
@@ -163,11 +171,11 @@ class FastClock(Clock):
         return 0.0
 
 
-def make_clock(name: str, tick, dt: float, lock) -> Clock:
+def make_clock(name: str, tick, dt: float, lock, ticks=None) -> Clock:
     if name == "manual":
-        return ManualClock(tick, dt, lock)
+        return ManualClock(tick, dt, lock, ticks)
     if name == "realtime":
-        return RealtimeClock(tick, dt, lock)
+        return RealtimeClock(tick, dt, lock, ticks)
     if name == "fast":
-        return FastClock(tick, dt, lock)
+        return FastClock(tick, dt, lock, ticks)
     raise ValueError(f"clock must be one of {CLOCKS}, got {name!r}")

@@ -201,6 +201,23 @@ class CartesianImpedanceController(Controller):
         self._ticks_to_update -= 1
         return pattern, pattern_time, refresh
 
+    def overlay_inputs(self):
+        """(overlay parameters, whether the overlay runs, when it started) for a caller that works
+        out each tick's overlay time itself, as ``tick_inputs`` does."""
+        if self.pattern_start is not None and self.pattern is not None:
+            return self.pattern.parameters, True, float(self.pattern_start)
+        return _NO_PATTERN, False, 0.0
+
+    #: Ticks until Λ and the projector are refreshed (``tick_inputs`` counts them down; a compiled
+    #: loop over ticks reads and writes it).
+    @property
+    def refresh_countdown(self) -> int:
+        return self._ticks_to_update
+
+    @refresh_countdown.setter
+    def refresh_countdown(self, ticks: int) -> None:
+        self._ticks_to_update = int(ticks)
+
     @property
     def law_arrays(self):
         """The law's own arrays (settings, pose-dependent dynamics, scratch, output), for a caller

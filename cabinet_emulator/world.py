@@ -24,6 +24,7 @@ import numpy as np
 
 from cabinet_emulator.model import RobotModel
 
+from . import native
 from .jit import jit
 from .model.chain import spd_solve
 
@@ -258,6 +259,7 @@ class World:
         self._tau_ext = np.zeros(len(joints))
         self._quiet = False
         self._hooks = [hook_factory(self)] if callable(hook_factory) else []
+        self._counters = native.counters(m, self.mj_data)
         self.reset(np.zeros(len(joints)))
 
     def _bind_views(self) -> None:
@@ -375,6 +377,33 @@ class World:
             contact = self._qfrc_contact
         self._quiet = _sense(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
                              self._filter_gain, ncon == 0 and not self._pushes, self._qvel_view, speed_limit)
+
+    def compiled_stepping(self):
+        """What a compiled loop needs to step this world and sense as ``step_commanded()`` does
+        (``native.mj_step``, then ``_sense``), while it may: no per-step hook and no push to map, and
+        MuJoCo callable from compiled code. A tuple (see ``arm._servo_ticks``), or None."""
+        counters = self._counters
+        if counters is None or self._hooks or self._pushes or self._pushes_applied:
+            return None
+        m, d = self.mj_model, self.mj_data
+        return (native.step_function(), m._address, d._address, counters.counts, counters.time,
+                self._qfrc_constraint, self._qfrc_contact, self._qfrc_push, self._dof.start, self._tau_ext,
+                self._filter_gain, self._qvel_view, self._v_max)
+
+    @property
+    def quiet(self) -> bool:
+        """Nothing touches the arm and its torque estimate has decayed to zero (then a step does
+        not update the estimate); a compiled loop that stepped the world sets it as it left it."""
+        return self._quiet
+
+    @quiet.setter
+    def quiet(self, value: bool) -> None:
+        self._quiet = bool(value)
+
+    def finish_step(self) -> None:
+        """The sensing and speed saturation that end ``step_commanded()``, for a compiled loop that
+        stepped the world but left these to Python (constraint rows other than contacts)."""
+        self._after_step(self._v_max)
 
     # --------------------------------------------------------------------------- pushes
     def push(self, body: str, wrench, point=None) -> None:

@@ -92,10 +92,12 @@ def test_numba_finds_a_place_for_this_checkout():
     assert jit._numba_finds_a_place()
 
 
-def _servo_tick_run(fast: bool):
+def _servo_tick_run(mode: str):
     """A hash of the slot's extraction (benchmarks/scenarios.py) and of an extraction episode with
-    the Lissajous overlay and the force filter (iiwa_envs), with Arm's servo tick taken or not;
-    and how many ticks took it."""
+    the Lissajous overlay and the force filter (iiwa_envs), ticked by the general tick only
+    (``mode`` "general"), also by Arm's one-call servo tick ("servo tick"), or also by its
+    compiled loop over servo ticks ("loop", as the emulator runs); and how many ticks each of the
+    last two took, and how many ran."""
     import hashlib
     import sys
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -104,16 +106,21 @@ def _servo_tick_run(fast: bool):
     from iiwa_envs.baseline import full_length_step
     from scenarios import slot_cabinet, slot_step
 
-    digest, taken = hashlib.sha256(), [0]
+    digest, taken = hashlib.sha256(), {"servo tick": 0, "loop": 0}
 
     def choosing(arm):
-        servo_tick = arm._following_servo_tick
+        servo_tick, loop = arm._following_servo_tick, arm._loop_servo_ticks
 
-        def choose() -> bool:
-            done = fast and servo_tick()
-            taken[0] += done
+        def choose_tick() -> bool:
+            done = mode != "general" and servo_tick()
+            taken["servo tick"] += done
             return done
-        arm._following_servo_tick = choose
+
+        def choose_loop(count: int) -> int:
+            done = loop(count) if mode == "loop" else 0
+            taken["loop"] += done
+            return done
+        arm._following_servo_tick, arm._loop_servo_ticks = choose_tick, choose_loop
 
     cabinet, rng = slot_cabinet(), np.random.default_rng(3)
     choosing(cabinet.arm)
@@ -130,12 +137,107 @@ def _servo_tick_run(fast: bool):
         digest.update(observation.tobytes())
     ticks = cabinet.clock.ticks + clock.ticks - before
     env.close()
-    return digest.hexdigest(), taken[0], ticks
+    return digest.hexdigest(), taken, ticks
 
 
-def test_the_servo_tick_is_the_general_tick_to_the_last_bit():
-    """Arm's one-call tick of a moving Cartesian servo (learning and the overlay study take it at
-    most ticks) gives the general tick's run exactly."""
-    general, fast = _servo_tick_run(False), _servo_tick_run(True)
-    assert general[1] == 0 and fast[1] > 0.5 * fast[2], f"the servo tick took {fast[1]} of {fast[2]} ticks"
+def test_the_servo_tick_and_the_compiled_loop_are_the_general_tick_to_the_last_bit():
+    """Arm's one-call tick of a moving Cartesian servo and its compiled loop over such ticks
+    (learning and the overlay study take them at most ticks) give the general tick's run exactly."""
+    general, fast, loop = _servo_tick_run("general"), _servo_tick_run("servo tick"), _servo_tick_run("loop")
+    assert general[1] == {"servo tick": 0, "loop": 0}
+    assert fast[1]["servo tick"] > 0.5 * fast[2], f"the servo tick took {fast[1]} of {fast[2]} ticks"
+    assert loop[1]["loop"] > 0.5 * loop[2], f"the loop took {loop[1]} of {loop[2]} ticks"
     assert fast[0] == general[0]
+    assert loop[0] == general[0]
+
+
+def _slot_run(loop: bool, prepare, steps: int = 12):
+    """The slot's extraction after ``prepare(cabinet)``, with the compiled servo loop or without;
+    a hash of the run, and the statuses the loop ended with."""
+    import hashlib
+    import sys
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    from scenarios import slot_cabinet, slot_step
+
+    cabinet, rng, digest = slot_cabinet(), np.random.default_rng(7), hashlib.sha256()
+    prepare(cabinet)
+    arm, statuses = cabinet.arm, []
+    original = arm._loop_servo_ticks
+    arm._loop_servo_ticks = original if loop else (lambda count: 0)
+    from cabinet_emulator import arm as arm_module
+    compiled = arm_module._servo_ticks
+
+    def recorded(*args):
+        done, status = compiled(*args)
+        statuses.append(int(status))
+        return done, status
+    arm_module._servo_ticks = recorded
+    try:
+        for _ in range(steps):
+            slot_step(cabinet, rng)
+            digest.update(cabinet.world.q.tobytes() + cabinet.world.qd.tobytes() +
+                          cabinet.world.external_torque().tobytes() + cabinet.arm.controller.last_force.tobytes())
+        digest.update(str(cabinet.settings.last_error).encode() + cabinet.last_refusal.encode())
+    finally:
+        arm_module._servo_ticks = compiled
+    return digest.hexdigest(), statuses
+
+
+def _friction_loss(cabinet):
+    # A friction-loss row on A1 in every step: constraint rows other than contacts, which the
+    # loop leaves to Python's sensing.
+    cabinet.world.mj_model.dof_frictionloss[cabinet.world._dof.start] = 0.05
+
+
+def _supervised(cabinet):
+    # Bounds of zero: the loop's supervision bound trips at every tick and Python looks closer
+    # (with the real thresholds, so nothing stops).
+    cabinet.arm._safe_speed_min = cabinet.arm._speed_reserve_min = 0.0
+
+
+def _deviation_trips(cabinet):
+    # A 1 mm path deviation limit: the pull along the slot trips it, the servo fails.
+    from libiiwa.protocol import Command, command_frame
+    cabinet.handle(command_frame(Command.SET_CARTESIAN_MAX_PATH_DEVIATION, 1.0, 1.0, 1.0, 10.0, 10.0, 10.0))
+
+
+def test_the_compiled_loop_hands_its_exceptions_to_python_and_the_run_stays_the_same():
+    from cabinet_emulator.arm import _LOOP_EXCEEDED, _LOOP_SENSE, _LOOP_SUPERVISE
+
+    for prepare, status in ((_friction_loss, _LOOP_SENSE), (_supervised, _LOOP_SUPERVISE),
+                            (_deviation_trips, _LOOP_EXCEEDED)):
+        with_loop, statuses = _slot_run(True, prepare)
+        without, none = _slot_run(False, prepare)
+        assert status in statuses and not none, (prepare.__name__, statuses)
+        assert with_loop == without, prepare.__name__
+
+
+def test_the_views_of_mjdata_read_what_the_bindings_read_and_a_wrong_layout_is_refused():
+    """The compiled loop reads MuJoCo's contact and constraint-row counts and its time through
+    views at offsets taken from MuJoCo's description of mjData; they are checked before use, and
+    a layout that is not what the struct holds leaves the ticks to Python."""
+    import mujoco
+    from cabinet_emulator import native
+    from cabinet_emulator.model import RobotModel
+    from cabinet_emulator.world import World
+
+    world = World(RobotModel(), scene="wall")
+    m, d = world.mj_model, world.mj_data
+    counters = native.counters(m, d)
+    assert counters is not None and world.compiled_stepping() is not None
+    # Beyond A4's limit: limit rows, read alike by both.
+    d.qpos[world._qadr] = [0.0, 1.2, 0.0, -2.2, 0.0, 0.0, 0.0]
+    d.qpos[world._qadr.start + 3] = world.robot.q_min[3] - 0.05
+    for _ in range(3):
+        mujoco.mj_step(m, d)
+    assert counters.check() and d.nl > 0
+    assert counters.counts.tolist() == [d.ncon, d.ne, d.nf, d.nl, d.nefc] and counters.time[0] == d.time
+    # One int further on: the check refuses it, and the world steps in Python.
+    shifted = {name: offset + 4 for name, offset in native._OFFSETS.items()}
+    original = native._OFFSETS
+    native._OFFSETS = shifted
+    try:
+        assert native.counters(m, d) is None
+        assert World(RobotModel(), scene="wall").compiled_stepping() is None
+    finally:
+        native._OFFSETS = original

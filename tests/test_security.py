@@ -256,7 +256,11 @@ DANGEROUS_MODULES = {"pickle", "cPickle", "dill", "marshal", "shelve", "subproce
 # path made of the package directory and a robot name the CLI restricts to its choices.
 # And where numba caches the compiled tick (cabinet_emulator/jit.py): the temporary folder's name,
 # asked once at import when the package and home are read-only, from no input a peer gives.
+# And MuJoCo's own C library, the one its Python package ships and has loaded, from that package's
+# directory, for the compiled control loop (cabinet_emulator/native.py): its mj_step and views of
+# the MjData structs the bindings allocated, at offsets checked against the bindings before use.
 ALLOWED = {
+    ("cabinet_emulator/native.py", "import ctypes"),
     ("cabinet_emulator/model/__init__.py", "buildModelFromUrdf"),
     ("cabinet_emulator/world.py", "from_file"),
     ("cabinet_emulator/jit.py", "import tempfile"),

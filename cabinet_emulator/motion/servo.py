@@ -141,6 +141,13 @@ class CartesianServo:
             self._state = self._trajectory.at_time(self._t)
         return self._state[0], self._state[1]
 
+    def checkpoint(self):
+        """Where the plan is (for ``restore``): a caller may advance it ahead of its ticks."""
+        return self._t, self._state
+
+    def restore(self, checkpoint) -> None:
+        self._t, self._state = checkpoint
+
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
             state = self.advance(dt)
