@@ -155,8 +155,10 @@ class Seating:
         d.qpos[self._qadr] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        for contact in d.contact[:d.ncon]:
-            pair = {int(contact.geom[0]), int(contact.geom[1])}
+        # The contacts' geom pairs as one array: a wrapper per contact costs ~1 µs, and a seated
+        # cube touches the base at dozens of points, checked for up to a hundred candidate seats.
+        for first, second in d.contact.geom[:d.ncon].tolist():
+            pair = {first, second}
             if self._cube in pair and pair & self._walls:
                 continue
             names = [m.body(m.geom_bodyid[g]).name for g in pair]
