@@ -16,7 +16,7 @@ import numpy as np
 
 from libiiwa.transforms import rotation_angle
 
-from .control import MODEL_UPDATE_TICKS, PositionController, _cartesian_law
+from .control import MODEL_UPDATE_TICKS, PositionController, _cartesian_law, _position_law
 from .jit import jit
 from .world import _saturate, _sense
 from .motion import (
@@ -24,6 +24,7 @@ from .motion import (
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
     solve_step,
 )
+from .motion.base import N_AXES
 from .motion.servo import _servo_reference, reference_of
 from .native import mj_step
 
@@ -93,6 +94,7 @@ class Arm:
         self._tracker: Optional[CartesianToJoint] = None
         self._ticks_since_ik = 0
         #: Called every tick during a breakable motion; returning True breaks it (stop conditions).
+        #: A monitor with a true ``idle`` attribute cannot fire now, and a tick need not ask it.
         self.monitors: List[Callable[["Arm"], bool]] = []
         #: Called with a message when a running motion fails (the cabinet reports it as an async error).
         self.on_motion_error: Optional[Callable[[str], None]] = None
@@ -111,6 +113,7 @@ class Arm:
         self._ahead = np.empty((POSTURE_IK_TICKS, 12))
         self._loop_state = np.zeros(3, dtype=np.int64)   # refresh countdown, world quiet, exceeded bits
         self._times = np.zeros(1)                         # the last tick's start time
+        self._ahead_joint = np.empty((100, 3, N_AXES))    # a joint motion's q, q̇, q̈ per tick
 
     # -- measurements ---------------------------------------------------------------------------
 
@@ -311,9 +314,15 @@ class Arm:
     def run_ticks(self, count: int) -> None:
         """``count`` control cycles, the same as ``count`` calls of ``tick()``: a moving Cartesian
         servo under a law that follows the TCP runs its ticks between two posture IKs in one
-        compiled loop (``_servo_ticks``), the others run one at a time."""
+        compiled loop (``_servo_ticks``), a planned joint motion or a hold under position control
+        likewise (``_joint_ticks``, up to the tick that ends the motion); the others run one at a time."""
         while count > 0:
-            done = self._loop_servo_ticks(count) if self._cartesian_servo is not None else 0
+            if self._cartesian_servo is not None:
+                done = self._loop_servo_ticks(count)
+            elif self._joint_servo is None:        # a planned motion, or holding still
+                done = self._loop_joint_ticks(count)
+            else:
+                done = 0
             if done == 0:
                 self.tick()
                 done = 1
@@ -366,6 +375,61 @@ class Arm:
             world.finish_step()
             self._after_step()
         elif status == _LOOP_SUPERVISE:             # stepped and sensed, not supervised
+            self._after_step()
+        return ticked
+
+    def _loop_joint_ticks(self, count: int) -> int:
+        """Up to ``count`` ticks of a planned joint motion, or of holding still, under position
+        control in one compiled call (``_joint_ticks``), while no stop condition may fire; returns
+        how many ran (0: none could). As with ``_loop_servo_ticks``, a tick the loop leaves to
+        Python is finished here, and tests/test_compiled.py compares the runs to the last bit."""
+        motion, controller, world = self._motion, self.controller, self.world
+        if type(controller) is not PositionController or count < 2 or \
+                (self._breakable and any(not getattr(m, "idle", False) for m in self.monitors)):
+            return 0
+        stepping = world.compiled_stepping()
+        if stepping is None:
+            return 0
+        dt, ahead = self.dt, self._ahead_joint
+        ticks, n, times = min(count, len(ahead)), 0, []
+        if motion is None:
+            hold = self._next_reference()
+            if hold is not self.reference:        # not settled yet: the tick makes its reference
+                return 0
+            ahead[:ticks, 0], ahead[:ticks, 1], ahead[:ticks, 2] = hold.q, hold.qd, hold.qdd
+            n = ticks
+        else:
+            elapsed, end = self._elapsed, motion.duration + 0.5 * dt
+            sample_into = getattr(motion, "sample_into", None)
+            while n < ticks:      # the references are the plan's: known ahead, up to the tick that ends it
+                if sample_into is not None:
+                    sample_into(elapsed, ahead[n])
+                else:
+                    reference = motion.sample(elapsed)
+                    ahead[n, 0], ahead[n, 1], ahead[n, 2] = reference.q, reference.qd, reference.qdd
+                elapsed += dt
+                if elapsed > end:
+                    break
+                times.append(elapsed)
+                n += 1
+            if n < 2:
+                return 0
+        self._loop_state[1] = world.quiet
+        done, status = _joint_ticks(ahead, n, controller.model.chain, world.position, world.velocity,
+                                    world.acceleration, *controller.law_arrays, world.command, self._loop_state,
+                                    self._times, *stepping, dt, self._safe_speed_min, self._speed_reserve_min,
+                                    self._safety_braking)
+        ticked = done + (status != _LOOP_DONE)
+        if motion is not None:
+            last = ahead[ticked - 1]
+            self._elapsed = times[ticked - 1]
+            self.reference = JointReference(last[0].copy(), last[1].copy(), last[2].copy())
+        controller.time = float(self._times[0])
+        world.quiet = bool(self._loop_state[1])
+        if status == _LOOP_SENSE:
+            world.finish_step()
+            self._after_step()
+        elif status == _LOOP_SUPERVISE:
             self._after_step()
         return ticked
 
@@ -559,6 +623,40 @@ def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, ref_
             loop[0], loop[1] = countdown, quiet
             return k, _LOOP_SUPERVISE
     loop[0], loop[1] = countdown, quiet
+    return n, _LOOP_DONE
+
+
+@jit
+def _joint_ticks(ahead, n, chain, q, qd, qdd, kp, kd, work, torque, command, loop, times, step, model, data,
+                  counts, time, qfrc_constraint, qfrc_contact, qfrc_push, start, estimate, gain, velocity,
+                  speed_limit, dt, safe_speed, reserve, braking):
+    """``n`` ticks of a planned joint motion or a hold under position control (``_position_law``)
+    with their references ``ahead`` (q, q̇, q̈ per tick), stepped, sensed and supervised as ``_servo_ticks``
+    does (a brake's ticks are not supervised: ``braking``). ``loop[1]`` carries the world's quiet
+    flag in and out, ``times`` the last tick's start time. Returns (ticks done, _LOOP_*)."""
+    quiet = loop[1] != 0
+    for k in range(n):
+        times[0] = time[0]
+        _position_law(chain, q, qd, ahead[k, 0], ahead[k, 1], ahead[k, 2], kp, kd, work, torque)
+        for i in range(command.shape[0]):
+            command[i] = torque[i]
+        mj_step(step, model, data)
+        ncon = counts[0]
+        if ncon == 0:
+            if quiet:
+                _saturate(velocity, speed_limit)
+            else:
+                qfrc_contact[:] = 0.0
+                quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
+        elif counts[1] + counts[2] + counts[3] == 0:
+            quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
+        else:
+            loop[1] = quiet
+            return k, _LOOP_SENSE
+        if not braking and _near_speed_limit(qd, qdd, ahead[k, 1], dt, safe_speed, reserve):
+            loop[1] = quiet
+            return k, _LOOP_SUPERVISE
+    loop[1] = quiet
     return n, _LOOP_DONE
 
 

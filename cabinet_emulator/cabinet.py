@@ -75,7 +75,7 @@ class Cabinet:
         self.arm.on_motion_start = self._restart_controller
         self.arm.on_motion_end = self._motion_ended
         self.conditions = Conditions()
-        self.arm.monitors.append(lambda arm: self.conditions.any_enabled and self.conditions.check(self.world))
+        self.arm.monitors.append(self.conditions)
         self.tools = [(str(name), np.asarray(transform, dtype=np.float64)) for name, transform in tools]
         self.settings = Settings()
         self.clock = make_clock(clock, self.arm.tick, timestep, self.lock, self.arm.run_ticks)

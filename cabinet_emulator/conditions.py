@@ -25,6 +25,15 @@ class Conditions:
         self.fired_by = ""                          # which condition fired last, for logs
         self.any_enabled = False   # kept by the setters: it is asked every control tick
 
+    @property
+    def idle(self) -> bool:
+        """No condition is set: as a motion's monitor (``__call__``) it cannot fire."""
+        return not self.any_enabled
+
+    def __call__(self, arm) -> bool:
+        """The arm's monitor of a standard motion: whether an enabled condition holds now."""
+        return self.any_enabled and self.check(arm.world)
+
     def _changed(self) -> None:
         self.any_enabled = bool(self.force_enabled.any() or self.torque_enabled.any())
 

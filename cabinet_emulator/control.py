@@ -53,6 +53,12 @@ class PositionController(Controller):
         self._work = np.zeros(kinematics_size(7) + 7)
         self._torque = np.zeros(7)
 
+    @property
+    def law_arrays(self):
+        """(Kp, Kd, scratch, output torque) for a caller that runs ``_position_law`` inside a
+        compiled function of its own (the arm's loop over a joint motion's ticks)."""
+        return self.kp, self.kd, self._work, self._torque
+
     def torque(self, reference, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         _position_law(self.model.chain, q, qd, reference.q, reference.qd, reference.qdd, self.kp, self.kd,
                       self._work, self._torque)

@@ -241,3 +241,80 @@ def test_the_views_of_mjdata_read_what_the_bindings_read_and_a_wrong_layout_is_r
         assert World(RobotModel(), scene="wall").compiled_stepping() is None
     finally:
         native._OFFSETS = original
+
+
+def _joint_run(loop: bool, prepare=lambda cabinet: None):
+    """PTPs in free space and holds, a LIN down to the table and one pressing into it under a
+    force condition, all under position control on the manual clock in chunks of ticks, with the
+    compiled joint loop or without; a hash of the run, the statuses the loop ended with, and
+    how many ticks it ran of how many."""
+    import hashlib
+    import math
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    from cabinet_emulator import arm as arm_module
+    from cabinet_emulator.cabinet import Cabinet
+    from libiiwa.protocol import Command, MotionType, command_frame
+    from scenarios import ptp_segment
+
+    cabinet, digest, statuses, looped = Cabinet(clock="manual", scene="table"), hashlib.sha256(), [], [0]
+    prepare(cabinet)
+    if not loop:
+        cabinet.clock.run_ticks = None
+    compiled, counted = arm_module._joint_ticks, cabinet.arm._loop_joint_ticks
+
+    def recorded(*args):
+        done, status = compiled(*args)
+        statuses.append(int(status))
+        return done, status
+
+    def counting(count):
+        done = counted(count)
+        looped[0] += done
+        return done
+    arm_module._joint_ticks, cabinet.arm._loop_joint_ticks = recorded, counting
+
+    def record():
+        world = cabinet.world
+        digest.update(world.q.tobytes() + world.qd.tobytes() + world.external_torque().tobytes())
+
+    try:
+        for index in range(3):
+            ptp_segment(cabinet, index, duration=0.9, advance=lambda s: [cabinet.advance(0.05) or record()
+                                                                           for _ in range(int(round(s / 0.05)))])
+        cabinet.handle(command_frame(Command.SET_MOTION_TYPE, MotionType.LIN))
+        tcp = cabinet.handle(command_frame(Command.EMPTY))[22:25]
+        cabinet.handle(command_frame(Command.CARTESIAN_POSE, tcp[0], tcp[1], 3.0, math.nan, math.nan, math.nan))
+        for _ in range(40):
+            cabinet.advance(0.05)
+            record()
+        cabinet.handle(command_frame(Command.SET_FORCE_CONDITION, math.nan, math.nan, 15.0, 5.0, 5.0, 5.0))
+        cabinet.handle(command_frame(Command.SET_DESIRED_CARTESIAN_VELOCITY, 5.0))
+        cabinet.handle(command_frame(Command.CARTESIAN_POSE, tcp[0], tcp[1], -5.0, math.nan, math.nan, math.nan))
+        for _ in range(40):
+            cabinet.advance(0.05)
+            record()
+        digest.update(str(cabinet.arm.broken).encode())
+    finally:
+        arm_module._joint_ticks = compiled
+    return digest.hexdigest(), statuses, looped[0], cabinet.clock.ticks, cabinet.arm.broken
+
+
+def test_the_compiled_joint_loop_is_the_general_tick_to_the_last_bit():
+    """Planned joint motions and holds under position control run in the compiled loop (not
+    while a stop condition is set) and give the general tick's run exactly; the force condition
+    still breaks the press into the table."""
+    with_loop, statuses, looped, ticks, broken = _joint_run(True)
+    without, none, _, _, _ = _joint_run(False)
+    assert looped > 0.5 * ticks and not none, (looped, ticks)
+    assert broken, "the force condition did not stop the press into the table"
+    assert with_loop == without
+
+
+def test_the_compiled_joint_loop_hands_its_exceptions_to_python_and_the_run_stays_the_same():
+    from cabinet_emulator.arm import _LOOP_SENSE, _LOOP_SUPERVISE
+
+    for prepare, status in ((_friction_loss, _LOOP_SENSE), (_supervised, _LOOP_SUPERVISE)):
+        with_loop, statuses, *_ = _joint_run(True, prepare)
+        without, *_ = _joint_run(False, prepare)
+        assert status in statuses, (prepare.__name__, statuses)
+        assert with_loop == without, prepare.__name__

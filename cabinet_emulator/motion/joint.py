@@ -106,6 +106,13 @@ class _SampledJointTrajectory:
         q, qd, qdd = self._trajectory.at_time(max(t, 0.0))
         return JointReference(np.array(q), np.array(qd), np.array(qdd))
 
+    def sample_into(self, t: float, out: np.ndarray) -> None:
+        """``sample(t)`` into the rows of ``out`` (3, 7): q, q̇, q̈, without making arrays."""
+        if t >= self.duration:
+            out[0], out[1:] = self._final.q, 0.0
+        else:
+            out[:] = self._trajectory.at_time(max(t, 0.0))
+
 
 class JointPtp(_SampledJointTrajectory):
     """PTP: time-optimal, jerk-limited, all axes synchronised to arrive together at q_goal at rest.
