@@ -18,7 +18,7 @@ from libiiwa.transforms import rotation_angle
 
 from .control import MODEL_UPDATE_TICKS, PositionController, _cartesian_law, _position_law
 from .jit import jit
-from .world import _saturate, _sense
+from .world import step_and_sense
 from .motion import (
     Brake, CartesianCirc, CartesianLimits, CartesianLin, CartesianServo, CartesianToJoint,
     JointLimits, JointPtp, JointReference, JointServo, MotionError, plan_cartesian_motion, solve_path,
@@ -26,7 +26,6 @@ from .motion import (
 )
 from .motion.base import N_AXES
 from .motion.servo import _servo_reference, reference_of
-from .native import mj_step
 
 __all__ = ["Arm"]
 
@@ -606,17 +605,9 @@ def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, ref_
         if exceeded >> 6 != 0 or (exceeded != 0 and stop_on_force):
             loop[0], loop[1], loop[2] = countdown, quiet, exceeded
             return k, _LOOP_EXCEEDED
-        mj_step(step, model, data)
-        ncon = counts[0]
-        if ncon == 0:
-            if quiet:
-                _saturate(velocity, speed_limit)
-            else:
-                qfrc_contact[:] = 0.0
-                quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
-        elif counts[1] + counts[2] + counts[3] == 0:
-            quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
-        else:
+        sensed, quiet = step_and_sense(step, model, data, counts, qfrc_constraint, qfrc_contact, qfrc_push, start,
+                                       estimate, gain, velocity, speed_limit, quiet)
+        if not sensed:
             loop[0], loop[1] = countdown, quiet
             return k, _LOOP_SENSE
         if _near_speed_limit(qd, qdd, ref_qd, dt, safe_speed, reserve):
@@ -640,17 +631,9 @@ def _joint_ticks(ahead, n, chain, q, qd, qdd, kp, kd, work, torque, command, loo
         _position_law(chain, q, qd, ahead[k, 0], ahead[k, 1], ahead[k, 2], kp, kd, work, torque)
         for i in range(command.shape[0]):
             command[i] = torque[i]
-        mj_step(step, model, data)
-        ncon = counts[0]
-        if ncon == 0:
-            if quiet:
-                _saturate(velocity, speed_limit)
-            else:
-                qfrc_contact[:] = 0.0
-                quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
-        elif counts[1] + counts[2] + counts[3] == 0:
-            quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
-        else:
+        sensed, quiet = step_and_sense(step, model, data, counts, qfrc_constraint, qfrc_contact, qfrc_push, start,
+                                       estimate, gain, velocity, speed_limit, quiet)
+        if not sensed:
             loop[1] = quiet
             return k, _LOOP_SENSE
         if not braking and _near_speed_limit(qd, qdd, ahead[k, 1], dt, safe_speed, reserve):

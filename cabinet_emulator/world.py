@@ -25,10 +25,11 @@ import numpy as np
 from cabinet_emulator.model import RobotModel
 
 from . import native
+from .native import mj_step
 from .jit import jit
 from .model.chain import spd_solve
 
-__all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings"]
+__all__ = ["World", "register_scene", "SCENES", "static_box", "apply_contact_settings", "step_and_sense"]
 
 _log = logging.getLogger("cabinet_emulator.world")
 
@@ -175,6 +176,27 @@ def _sense(contact, push, pushed, start, estimate, gain, may_be_quiet, velocity,
         estimate[:] = 0.0
     _saturate(velocity, speed_limit)
     return quiet
+
+
+@jit
+def step_and_sense(step, model, data, counts, qfrc_constraint, qfrc_contact, qfrc_push, start, estimate, gain,
+                   velocity, speed_limit, quiet):
+    """``World.step_commanded`` from compiled code, for a world without hooks or pushes (the
+    arguments: ``World.compiled_stepping()``, then the world's quiet flag): ``native.mj_step``, then
+    the sensing and saturation of ``_after_step``. Returns (sensed, quiet); not sensed when
+    constraint rows other than contacts need the Python path (``World.finish_step``)."""
+    mj_step(step, model, data)
+    if counts[0] == 0:
+        if quiet:
+            _saturate(velocity, speed_limit)
+        else:
+            qfrc_contact[:] = 0.0
+            quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
+    elif counts[1] + counts[2] + counts[3] == 0:
+        quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
+    else:
+        return False, quiet
+    return True, quiet
 
 
 def _block(indices) -> slice:
@@ -380,8 +402,9 @@ class World:
 
     def compiled_stepping(self):
         """What a compiled loop needs to step this world and sense as ``step_commanded()`` does
-        (``native.mj_step``, then ``_sense``), while it may: no per-step hook and no push to map, and
-        MuJoCo callable from compiled code. A tuple (see ``arm._servo_ticks``), or None."""
+        (``step_and_sense``), while it may: no per-step hook and no push to map, and MuJoCo callable
+        from compiled code. A tuple (mj_step, the structs, the counts' and the time's views, then
+        ``step_and_sense``'s arrays and values), or None."""
         counters = self._counters
         if counters is None or self._hooks or self._pushes or self._pushes_applied:
             return None
