@@ -186,6 +186,7 @@ def _ptps(seconds: float, back_to_back: bool):
 
     cabinet = ptp_cabinet()
     baseline = PhysicsBaseline(cabinet)
+    baseline.reserve(seconds + 2.5)
     start, simulated, index = time.perf_counter(), 0.0, 0
     while simulated < seconds:
         simulated += ptp_segment(cabinet, index, None if back_to_back else 2.5, advance=baseline.advance)
@@ -198,6 +199,7 @@ def _slot_servo(seconds: float):
 
     cabinet, rng = slot_cabinet(), np.random.default_rng(0)
     baseline = PhysicsBaseline(cabinet)
+    baseline.reserve(seconds + 1.0)
     start, simulated = time.perf_counter(), 0.0
     while simulated < seconds:
         simulated += slot_step(cabinet, rng, advance=baseline.advance)

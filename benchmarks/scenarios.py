@@ -64,20 +64,27 @@ def slot_step(cabinet: Cabinet, rng: np.random.Generator, advance=None) -> float
 class PhysicsBaseline:
     """Records the plant's state every ``every`` ticks of a run (``advance`` replaces the cabinet's)
     and times bare ``mj_step`` from each recorded state for the ticks that followed it, under the
-    torques last applied: what the physics alone costs for the same simulated time. A copy per
-    50 ticks costs the run well under 1 %."""
+    torques last applied: what the physics alone costs for the same simulated time. The copies'
+    MjData are allocated before the run (``reserve``): one costs ~0.4 ms, a third of 50 ticks;
+    copying a state into one costs the run well under 1 %."""
 
     def __init__(self, cabinet: Cabinet, every: int = 50) -> None:
         self.cabinet, self.every = cabinet, every
         self.model = cabinet.world.mj_model
         self.states: list[tuple[mujoco.MjData, int]] = []
+        self._spare: list[mujoco.MjData] = []
+
+    def reserve(self, seconds: float) -> None:
+        """Allocate the copies a run of ``seconds`` simulated seconds will record (call before timing it)."""
+        ticks = int(round(seconds / self.model.opt.timestep))
+        self._spare.extend(mujoco.MjData(self.model) for _ in range(ticks // self.every + 2))
 
     def advance(self, seconds: float) -> None:
         dt = self.cabinet.world.mj_model.opt.timestep
         ticks = int(round(seconds / dt))
         while ticks > 0:
             chunk = min(self.every, ticks)
-            state = mujoco.MjData(self.model)
+            state = self._spare.pop() if self._spare else mujoco.MjData(self.model)
             mujoco.mj_copyData(state, self.model, self.cabinet.world.mj_data)
             self.states.append((state, chunk))
             self.cabinet.advance(chunk * dt)
