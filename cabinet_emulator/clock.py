@@ -32,8 +32,10 @@ CLOCKS = ("realtime", "fast", "manual")
 #: The ticks a synchronous motion on the manual clock runs between looks at its peer.
 MANUAL_BATCH = 10
 #: The fast clock's batch of ticks between looks at the socket [s of wall clock]: a poll waits at
-#: most this (and one tick) for its answer, and a look costs ~2 µs, ~2 % of a batch.
+#: most this (and one FAST_CHUNK of ticks) for its answer, and a look costs ~2 µs, ~2 % of a batch.
 FAST_BATCH = 1e-4
+#: Ticks the fast clock runs between two looks at the wall clock.
+FAST_CHUNK = 5
 #: Real time more than this many ticks behind skips ahead rather than race to catch up.
 MAX_LAG = 200
 #: Real time behind catches up this many ticks at a time, looking at the socket in between: a
@@ -159,12 +161,18 @@ class FastClock(Clock):
 
     def run(self, waiting=None):
         clock, tick = time.perf_counter, self.tick
+        # A few ticks at a time through the arm's compiled loops where they apply (FAST_CHUNK
+        # ticks of a servo in contact take about FAST_BATCH), one at a time where a test replaced tick.
+        chunk = FAST_CHUNK if self.run_ticks is not None and tick is self._given_tick else 1
         with self.lock:
             end = clock() + FAST_BATCH
             count = 0
             while True:
-                tick()
-                count += 1
+                if chunk == 1:
+                    tick()
+                else:
+                    self.run_ticks(chunk)
+                count += chunk
                 if clock() >= end:
                     break
             self.ticks += count

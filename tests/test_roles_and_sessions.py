@@ -518,3 +518,35 @@ def test_an_emulator_left_running_at_exit_is_stopped_and_frees_what_it_holds():
     assert done.returncode == 0, done.stderr[-2000:]
     assert "left running" in done.stdout
     assert "leaked" not in done.stderr, done.stderr[-2000:]
+
+
+def test_the_fast_clock_runs_the_arms_compiled_loops_and_a_replaced_tick_one_at_a_time():
+    """The fast clock ticks a few at a time through the arm's compiled loops (a PTP here); a test
+    that replaces the clock's tick still sees every tick."""
+    with Emulator(clock="fast") as emulator:
+        looped, arm = [0], emulator.arm
+        loop = arm._loop_joint_ticks
+
+        def counting(count):
+            done = loop(count)
+            looped[0] += done
+            return done
+        arm._loop_joint_ticks = counting
+        iiwa = served_client(emulator)
+        start = iiwa.state().joint_position
+        assert iiwa.command_joint_position(start + [0.2, 0, 0, 0, 0, 0, 0])
+        assert wait_until(lambda: looped[0] > 200, 20.0), "the fast clock did not use the arm's loop"
+        seen, clock = [0], emulator.cabinet.clock
+        given = clock.tick
+
+        def one(given=given):
+            seen[0] += 1
+            given()
+        with emulator.cabinet.lock:
+            clock.tick = one
+        now = emulator.world.time
+        assert wait_until(lambda: emulator.world.time > now + 0.2, 20.0)
+        with emulator.cabinet.lock:
+            clock.tick = given
+            ticks = seen[0]
+        assert ticks >= 200, ticks
