@@ -109,7 +109,8 @@ class Arm:
         self._speed_reserve_min = min(self._speed_reserve_list)
         self._safety_braking = False
         # The compiled servo loop's inputs and outputs, allocated once.
-        self._ahead = np.empty((POSTURE_IK_TICKS, 12))
+        self._ahead = np.empty((100, 12))                 # a servo's Ruckig states x, ẋ per tick
+        self._postures = np.empty((100, 3, N_AXES))       # the posture reference (q, q̇, q̈) per tick
         self._loop_state = np.zeros(3, dtype=np.int64)   # refresh countdown, world quiet, exceeded bits
         self._times = np.zeros(1)                         # the last tick's start time
         self._ahead_joint = np.empty((100, 3, N_AXES))    # a joint motion's q, q̇, q̈ per tick
@@ -328,44 +329,72 @@ class Arm:
             count -= done
 
     def _loop_servo_ticks(self, count: int) -> int:
-        """Up to ``count`` ticks of ``_following_servo_tick`` in one compiled call, with MuJoCo's
-        step called from there (``native``); returns how many ran (0: none could, the caller
-        ticks). The loop leaves a tick to Python where it needs Python (a limit of the law
-        exceeded, constraint rows other than contacts, a joint near its speed limit), and that
-        tick is finished here as ``_following_servo_tick`` would; tests/test_compiled.py checks
-        that both give the same runs to the last bit."""
-        servo, controller, world = self._cartesian_servo, self.controller, self.world
-        ticks = min(count, POSTURE_IK_TICKS - 1 - self._ticks_since_ik)
-        if ticks < 2 or self._motion is not None or not controller.follows_cartesian or not servo.moving:
+        """Up to ``count`` ticks of a moving Cartesian servo under a law that follows the TCP in one
+        compiled call, with MuJoCo's step called from there (``native``); returns how many ran (0:
+        none could, the caller ticks). Nothing a servo tick computes before its law depends on
+        the physics: the servo's states come from its Ruckig plan and the posture IK of every
+        POSTURE_IK_TICKS-th tick from those states and the IK before it. So they are computed here
+        first, tick by tick as ``tick()`` would, and the loop (``_servo_ticks``) runs the laws, the
+        steps and the sensing. It leaves a tick to Python where it needs Python (a limit of the
+        law exceeded, constraint rows other than contacts, a joint near its speed limit; an IK
+        that fails ends the plan before its tick), and that tick is finished here as ``tick()``
+        would; tests/test_compiled.py checks that both give the same runs to the last bit."""
+        servo, controller, world, tracker = self._cartesian_servo, self.controller, self.world, self._tracker
+        if count < 2 or self._motion is not None or not controller.follows_cartesian or not servo.moving:
             return 0
         stepping = world.compiled_stepping()
         if stepping is None:
             return 0
-        checkpoint, ahead, n = servo.checkpoint(), self._ahead, 0
-        while n < ticks and servo.moving:           # the servo's states are known ahead: Ruckig's plan
-            x, xd = servo.advance(self.dt)
+        dt, ahead, postures = self.dt, self._ahead, self._postures
+        checkpoint, start_posture, since = servo.checkpoint(), tracker.reference, self._ticks_since_ik
+        posture, solved, n = start_posture, [], 0        # solved: (tick, its joint reference, its target)
+        while n < min(count, len(ahead)) and servo.moving:
+            x, xd = servo.advance(dt)
             ahead[n, :6], ahead[n, 6:] = x, xd
+            if since + 1 < POSTURE_IK_TICKS:
+                since += 1
+                postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, 0.0
+            else:                                       # the posture IK's tick, as _next_reference solves it
+                values = np.empty(18)
+                _servo_reference(tuple(x), tuple(xd), servo.start_rotation, values)
+                target = reference_of(values)
+                try:
+                    posture = tracker.track(target, (since + 1) * dt)
+                except MotionError:
+                    break                               # that tick fails in Python
+                since = 0
+                postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, posture.qdd
+                solved.append((n, posture, target))
             n += 1
-        model, posture = controller.model, self._tracker.reference
+        if n < 2:                                   # not worth a call: put the servo and the tracker back
+            servo.restore(checkpoint)
+            tracker.reference = start_posture
+            return 0
+        model = controller.model
         pattern, pattern_on, pattern_start = controller.overlay_inputs()
         loop = self._loop_state
         loop[0], loop[1] = controller.refresh_countdown, world.quiet
         values = np.empty(18)
         done, status = _servo_ticks(ahead, n, servo.start_rotation, values, model.chain, model.tool, world.position,
-                                    world.velocity, world.acceleration, posture.q, posture.qd, _ZEROS, pattern,
-                                    pattern_on, pattern_start, *controller.law_arrays, controller.stop_on_max_force,
-                                    world.command, loop,
-                                    self._times, *stepping, self.dt, self._safe_speed_min, self._speed_reserve_min)
+                                    world.velocity, world.acceleration, postures, pattern, pattern_on, pattern_start,
+                                    *controller.law_arrays, controller.stop_on_max_force, world.command, loop,
+                                    self._times, *stepping, dt, self._safe_speed_min, self._speed_reserve_min)
         ticked = done + (status != _LOOP_DONE)      # the last one perhaps unfinished
-        if ticked < n:                              # it stopped early: the servo is where that tick had it
-            servo.restore(checkpoint)
-            for _ in range(ticked):
-                servo.advance(self.dt)
+        servo.restore(checkpoint)                   # the servo, the tracker and the count where that tick left them
+        for _ in range(ticked):
+            servo.advance(dt)
+        last = [entry for entry in solved if entry[0] < ticked]
+        tracker.reference = last[-1][1] if last else start_posture
+        self._ticks_since_ik = ticked - 1 - last[-1][0] if last else self._ticks_since_ik + ticked
         controller.time = float(self._times[0])
         controller.refresh_countdown, world.quiet = int(loop[0]), bool(loop[1])
         servo.reference = reference_of(values)
-        self._ticks_since_ik += ticked
-        self.reference = JointReference(posture.q, posture.qd, _ZEROS, servo.reference)
+        if last and last[-1][0] == ticked - 1:      # it ended on the posture IK's tick
+            joint = last[-1][1]
+            self.reference = JointReference(joint.q, joint.qd, joint.qdd, servo.reference)
+        else:
+            posture = tracker.reference
+            self.reference = JointReference(posture.q, posture.qd, _ZEROS, servo.reference)
         if status == _LOOP_EXCEEDED:                # before the step: the rest of the tick as in Python
             controller.report(int(loop[2]))
             world.step_commanded()
@@ -575,14 +604,15 @@ _LOOP_DONE, _LOOP_EXCEEDED, _LOOP_SENSE, _LOOP_SUPERVISE = 0, 1, 2, 3
 
 
 @jit
-def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, ref_q, ref_qd, ref_qdd, pattern,
+def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, postures, pattern,
                  pattern_on, pattern_start, settings, dynamics, work, out, stop_on_force, command, loop, times, step,
                  model, data,
                  counts, time, qfrc_constraint, qfrc_contact, qfrc_push, start, estimate, gain, velocity,
                  speed_limit, dt, safe_speed, reserve):
-    """``n`` ticks of ``Arm._following_servo_tick`` with the servo's Ruckig states ``ahead`` (rows
-    x, ẋ), World.step_commanded's step and sensing, and the arm's supervision bound, in the same
-    order and arithmetic. ``loop`` carries the law's refresh countdown and the world's quiet
+    """``n`` ticks of a Cartesian servo (``Arm._following_servo_tick``, and the posture IK's ticks)
+    with the servo's Ruckig states ``ahead`` (rows x, ẋ) and the posture references ``postures``
+    (q, q̇, q̈ per tick), World.step_commanded's step and sensing, and the arm's supervision bound,
+    in the same order and arithmetic. ``loop`` carries the law's refresh countdown and the world's quiet
     flag in and out (and the exceeded bits out, when they name a violation: path deviation,
     velocity, or the control force with ``stop_on_force``), ``times`` the last tick's start time. Returns
     (ticks done, how the loop ended: _LOOP_*); unless done, the tick after those is left for
@@ -597,6 +627,7 @@ def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, ref_
         countdown -= 1
         x, xd = ahead[k, :6], ahead[k, 6:]
         _servo_reference(x, xd, start_rotation, values)
+        ref_q, ref_qd, ref_qdd = postures[k, 0], postures[k, 1], postures[k, 2]
         exceeded = _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, True, values[:3],
                                   values[3:12].reshape((3, 3)), values[12:15], values[15:], pattern,
                                   now - pattern_start if pattern_on else 0.0, settings, dynamics, refresh, work, out)

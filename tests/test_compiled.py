@@ -212,6 +212,30 @@ def test_the_compiled_loop_hands_its_exceptions_to_python_and_the_run_stays_the_
         assert with_loop == without, prepare.__name__
 
 
+def test_a_posture_ik_that_fails_ahead_of_the_loop_fails_its_tick_as_in_python(monkeypatch):
+    """The loop solves the posture IKs of its ticks before it runs them; one that fails (here: any
+    target 1 cm along the slot from the first, planted) ends the plan there, and that tick fails
+    the servo as the tick by tick run does, with the same run before and after."""
+    from cabinet_emulator.motion import MotionError, tracking
+
+    start, raised = {}, []
+    track = tracking.CartesianToJoint.track
+
+    def failing(self, target, dt):
+        y = float(target.position[1])
+        origin = start.setdefault("y", y)
+        if y - origin > 0.01:
+            raised.append(y)
+            raise MotionError("planted: no IK beyond 1 cm")
+        return track(self, target, dt)
+    monkeypatch.setattr(tracking.CartesianToJoint, "track", failing)
+    with_loop, _ = _slot_run(True, lambda cabinet: None)
+    start.clear()
+    without, _ = _slot_run(False, lambda cabinet: None)
+    assert raised, "the planted IK failure never happened"
+    assert with_loop == without
+
+
 def test_the_views_of_mjdata_read_what_the_bindings_read_and_a_wrong_layout_is_refused():
     """The compiled loop reads MuJoCo's contact and constraint-row counts and its time through
     views at offsets taken from MuJoCo's description of mjData; they are checked before use, and
