@@ -53,6 +53,9 @@ BLOCKED_DEVIATION = 1e-3  # rad
 # a long line is still far finer than the workspace's holes (the base column is 0.2 m wide).
 SERVO_CHECK_STEP = (0.02, math.radians(4.0))  # m, rad
 
+# The most ticks a compiled loop runs in one call (a 15 Hz step is 67).
+LOOP_TICKS = 100
+
 # A reference slower than this on every joint counts as standing still when a Cartesian motion
 # starts; a faster one is braked first, because a LIN or CIRC path starts at rest.
 _AT_REST = 1e-6  # rad/s
@@ -109,11 +112,11 @@ class Arm:
         self._speed_reserve_min = min(self._speed_reserve_list)
         self._safety_braking = False
         # The compiled servo loop's inputs and outputs, allocated once.
-        self._ahead = np.empty((100, 12))                 # a servo's Ruckig states x, ẋ per tick
-        self._postures = np.empty((100, 3, N_AXES))       # the posture reference (q, q̇, q̈) per tick
+        self._ahead = np.empty((LOOP_TICKS, 12))            # a servo's Ruckig states x, ẋ per tick
+        self._postures = np.empty((LOOP_TICKS, 3, N_AXES))  # the posture reference (q, q̇, q̈) per tick
         self._loop_state = np.zeros(3, dtype=np.int64)   # refresh countdown, world quiet, exceeded bits
         self._times = np.zeros(1)                         # the last tick's start time
-        self._ahead_joint = np.empty((100, 3, N_AXES))    # a joint motion's q, q̇, q̈ per tick
+        self._ahead_joint = np.empty((LOOP_TICKS, 3, N_AXES))  # a joint motion's q, q̇, q̈ per tick
 
     # -- measurements ---------------------------------------------------------------------------
 
@@ -347,24 +350,22 @@ class Arm:
             return 0
         dt, ahead, postures = self.dt, self._ahead, self._postures
         checkpoint, start_posture, since = servo.checkpoint(), tracker.reference, self._ticks_since_ik
-        posture, solved, n = start_posture, [], 0        # solved: (tick, its joint reference, its target)
-        while n < min(count, len(ahead)) and servo.moving:
+        posture, solved, n, advanced = start_posture, [], 0, 0   # solved: (tick, its joint reference)
+        while n < min(count, LOOP_TICKS) and servo.moving:
             x, xd = servo.advance(dt)
+            advanced += 1
             ahead[n, :6], ahead[n, 6:] = x, xd
             if since + 1 < POSTURE_IK_TICKS:
                 since += 1
                 postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, 0.0
             else:                                       # the posture IK's tick, as _next_reference solves it
-                values = np.empty(18)
-                _servo_reference(tuple(x), tuple(xd), servo.start_rotation, values)
-                target = reference_of(values)
                 try:
-                    posture = tracker.track(target, (since + 1) * dt)
+                    posture = tracker.track(servo.reference_at(x, xd), (since + 1) * dt)
                 except MotionError:
                     break                               # that tick fails in Python
                 since = 0
                 postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, posture.qdd
-                solved.append((n, posture, target))
+                solved.append((n, posture))
             n += 1
         if n < 2:                                   # not worth a call: put the servo and the tracker back
             servo.restore(checkpoint)
@@ -380,9 +381,10 @@ class Arm:
                                     *controller.law_arrays, controller.stop_on_max_force, world.command, loop,
                                     self._times, *stepping, dt, self._safe_speed_min, self._speed_reserve_min)
         ticked = done + (status != _LOOP_DONE)      # the last one perhaps unfinished
-        servo.restore(checkpoint)                   # the servo, the tracker and the count where that tick left them
-        for _ in range(ticked):
-            servo.advance(dt)
+        if ticked < advanced:                       # the servo, the tracker and the count where that tick left them
+            servo.restore(checkpoint)
+            for _ in range(ticked):
+                servo.advance(dt)
         last = [entry for entry in solved if entry[0] < ticked]
         tracker.reference = last[-1][1] if last else start_posture
         self._ticks_since_ik = ticked - 1 - last[-1][0] if last else self._ticks_since_ik + ticked
@@ -419,7 +421,7 @@ class Arm:
         if stepping is None:
             return 0
         dt, ahead = self.dt, self._ahead_joint
-        ticks, n, times = min(count, len(ahead)), 0, []
+        ticks, n, times = min(count, LOOP_TICKS), 0, []
         if motion is None:
             hold = self._next_reference()
             if hold is not self.reference:        # not settled yet: the tick makes its reference
@@ -625,14 +627,9 @@ def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, post
         if refresh:
             countdown = MODEL_UPDATE_TICKS
         countdown -= 1
-        x, xd = ahead[k, :6], ahead[k, 6:]
-        _servo_reference(x, xd, start_rotation, values)
-        ref_q, ref_qd, ref_qdd = postures[k, 0], postures[k, 1], postures[k, 2]
-        exceeded = _cartesian_law(chain, tool, q, qd, ref_q, ref_qd, ref_qdd, True, values[:3],
-                                  values[3:12].reshape((3, 3)), values[12:15], values[15:], pattern,
-                                  now - pattern_start if pattern_on else 0.0, settings, dynamics, refresh, work, out)
-        for i in range(command.shape[0]):
-            command[i] = out[0, i]
+        exceeded = _servo_law(ahead[k, :6], ahead[k, 6:], start_rotation, values, chain, tool, q, qd, postures[k, 0],
+                              postures[k, 1], postures[k, 2], pattern, now - pattern_start if pattern_on else 0.0,
+                              settings, dynamics, work, out, refresh, command)
         if exceeded >> 6 != 0 or (exceeded != 0 and stop_on_force):
             loop[0], loop[1], loop[2] = countdown, quiet, exceeded
             return k, _LOOP_EXCEEDED
@@ -641,7 +638,7 @@ def _servo_ticks(ahead, n, start_rotation, values, chain, tool, q, qd, qdd, post
         if not sensed:
             loop[0], loop[1] = countdown, quiet
             return k, _LOOP_SENSE
-        if _near_speed_limit(qd, qdd, ref_qd, dt, safe_speed, reserve):
+        if _near_speed_limit(qd, qdd, postures[k, 1], dt, safe_speed, reserve):
             loop[0], loop[1] = countdown, quiet
             return k, _LOOP_SUPERVISE
     loop[0], loop[1] = countdown, quiet

@@ -129,12 +129,28 @@ def step_function() -> Optional[int]:
     return _STEP
 
 
+# The offsets that have read what the bindings read, in states with contacts and limit rows: the
+# layout is the library's, the same for every model, so it is probed once per process.
+_VERIFIED: Optional[dict] = None
+
+
 def counters(model: mujoco.MjModel, data: mujoco.MjData) -> Optional[Counters]:
-    """Counters for ``data``, once checked in states of a scratch copy that have contacts and
-    constraint rows and of ``data`` itself; None when they do not read what the bindings read."""
+    """Counters for ``data``, checked against the bindings on ``data`` itself and, the first time
+    (per process and offsets), in states of a scratch copy of ``model`` that have contacts and
+    constraint rows; None when they do not read what the bindings read."""
+    global _VERIFIED
     if _OFFSETS is None or _STEP is None:
         return None
     live = Counters(data, _OFFSETS)
+    if _VERIFIED == _OFFSETS:
+        return live if live.check() else None
+    if not _layout_reads_right(model, live):
+        return None
+    _VERIFIED = dict(_OFFSETS)
+    return live
+
+
+def _layout_reads_right(model: mujoco.MjModel, live: Counters) -> bool:
     probe = mujoco.MjData(model)
     scratch = Counters(probe, _OFFSETS)
     rng = np.random.default_rng(0)
@@ -156,8 +172,8 @@ def counters(model: mujoco.MjModel, data: mujoco.MjData) -> Optional[Counters]:
     if not all(checks) or not (seen[0] and seen[3]):
         _log.warning("mjData's fields are not where MuJoCo %s describes them: control ticks run in Python",
                      mujoco.__version__)
-        return None
-    return live
+        return False
+    return True
 
 
 @intrinsic

@@ -179,24 +179,35 @@ def _sense(contact, push, pushed, start, estimate, gain, may_be_quiet, velocity,
 
 
 @jit
+def _sense_contacts(ncon, other_rows, qfrc_constraint, qfrc_contact, qfrc_push, pushed, pushes, start, estimate,
+                    gain, velocity, speed_limit, quiet):
+    """``_sense`` after a step with ``ncon`` contacts and ``other_rows`` constraint rows that are
+    not contacts (equality, friction loss, limits), when the contacts' torque is at hand: none
+    (``qfrc_contact`` is zeroed) or all of ``qfrc_constraint`` (Jᵀ·efc_force, every row a contact).
+    Nothing touching the arm (no contact, no ``pushes``) and an estimate already decayed to zero
+    (``quiet``): only the saturation. Returns (sensed, quiet); not sensed when other rows are
+    there, and the caller separates the contacts' share (``World._after_step``)."""
+    if ncon == 0:
+        if quiet and not pushes:
+            _saturate(velocity, speed_limit)
+            return True, quiet
+        qfrc_contact[:] = 0.0
+        return True, _sense(qfrc_contact, qfrc_push, pushed, start, estimate, gain, not pushes, velocity, speed_limit)
+    if other_rows == 0:
+        return True, _sense(qfrc_constraint, qfrc_push, pushed, start, estimate, gain, False, velocity, speed_limit)
+    return False, quiet
+
+
+@jit
 def step_and_sense(step, model, data, counts, qfrc_constraint, qfrc_contact, qfrc_push, start, estimate, gain,
                    velocity, speed_limit, quiet):
     """``World.step_commanded`` from compiled code, for a world without hooks or pushes (the
     arguments: ``World.compiled_stepping()``, then the world's quiet flag): ``native.mj_step``, then
-    the sensing and saturation of ``_after_step``. Returns (sensed, quiet); not sensed when
+    ``_sense_contacts`` on the counts mjData holds. Returns (sensed, quiet); not sensed when
     constraint rows other than contacts need the Python path (``World.finish_step``)."""
     mj_step(step, model, data)
-    if counts[0] == 0:
-        if quiet:
-            _saturate(velocity, speed_limit)
-        else:
-            qfrc_contact[:] = 0.0
-            quiet = _sense(qfrc_contact, qfrc_push, False, start, estimate, gain, True, velocity, speed_limit)
-    elif counts[1] + counts[2] + counts[3] == 0:
-        quiet = _sense(qfrc_constraint, qfrc_push, False, start, estimate, gain, False, velocity, speed_limit)
-    else:
-        return False, quiet
-    return True, quiet
+    return _sense_contacts(counts[0], counts[1] + counts[2] + counts[3], qfrc_constraint, qfrc_contact, qfrc_push,
+                           False, False, start, estimate, gain, velocity, speed_limit, quiet)
 
 
 def _block(indices) -> slice:
@@ -381,24 +392,17 @@ class World:
         Only contact rows of the constraint force count: joint-limit (and any friction-loss) rows
         are the robot's own mechanics, not the environment."""
         m, d = self.mj_model, self.mj_data
-        ncon = d.ncon
-        if ncon == 0:
-            if not self._pushes and self._quiet:
-                # Nothing touches the arm and the estimate has decayed to zero.
-                _saturate(self._qvel_view, speed_limit)
-                return
-            self._qfrc_contact[:] = 0.0
-            contact = self._qfrc_contact
-        elif d.ne + d.nf + d.nl == 0:
-            contact = self._qfrc_constraint    # = Jᵀ·efc_force, every row a contact
-        else:
+        ncon, others = d.ncon, d.ne + d.nf + d.nl
+        sensed, self._quiet = _sense_contacts(ncon, others, self._qfrc_constraint, self._qfrc_contact, self._qfrc_push,
+                                              self._pushes_applied, bool(self._pushes), self._dof.start, self._tau_ext,
+                                              self._filter_gain, self._qvel_view, speed_limit, self._quiet)
+        if not sensed:
             # Constraint rows come ordered equality, friction loss, limits, contacts.
             force = d.efc_force.copy()
-            force[:d.ne + d.nf + d.nl] = 0.0
+            force[:others] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._qfrc_contact, force)
-            contact = self._qfrc_contact
-        self._quiet = _sense(contact, self._qfrc_push, self._pushes_applied, self._dof.start, self._tau_ext,
-                             self._filter_gain, ncon == 0 and not self._pushes, self._qvel_view, speed_limit)
+            self._quiet = _sense(self._qfrc_contact, self._qfrc_push, self._pushes_applied, self._dof.start,
+                                 self._tau_ext, self._filter_gain, False, self._qvel_view, speed_limit)
 
     def compiled_stepping(self):
         """What a compiled loop needs to step this world and sense as ``step_commanded()`` does

@@ -80,7 +80,7 @@ class CartesianServo:
         # Position and rotation vector, their rates and accelerations, as Ruckig's lists.
         self._state = (_vector(start_position, 3, "start position").tolist() + [0.0] * 3,
                        [0.0] * 6, [0.0] * 6)
-        self.reference = self._reference(*self._state[:2])
+        self.reference = self.reference_at(*self._state[:2])
         self._trajectory = None
         self._duration = 0.0
         self._t = 0.0
@@ -115,7 +115,8 @@ class CartesianServo:
                 return other
         return r
 
-    def _reference(self, x, xd) -> CartesianReference:
+    def reference_at(self, x, xd) -> CartesianReference:
+        """The TCP reference of a Ruckig state (``advance``'s x, ẋ)."""
         # One compiled call fills one array that the four fields view: this runs every tick, where
         # building arrays from Ruckig's lists one numpy call at a time cost more than the arithmetic.
         values = np.empty(18)
@@ -152,7 +153,7 @@ class CartesianServo:
         if self._trajectory is not None:
             state = self.advance(dt)
             if state is not None:
-                self.reference = self._reference(*state)
+                self.reference = self.reference_at(*state)
         return self.reference
 
     @property
