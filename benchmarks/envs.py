@@ -26,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 import gymnasium  # noqa: E402
-import mujoco  # noqa: E402
+from scenarios import StateLog  # noqa: E402
 
 import iiwa_envs  # noqa: E402,F401
 from iiwa_envs.baseline import full_length_step  # noqa: E402
@@ -45,10 +45,11 @@ def bench_steps(steps: int, seed: int = 0):
     """(env steps/s, bare-physics steps/s for the same simulated time, simulated s per step)."""
     env = gymnasium.make(ENV_ID, max_episode_steps=100)
     rng = np.random.default_rng(seed)
-    done, elapsed, states = 0, 0.0, []
+    done, elapsed = 0, 0.0
     world = env.unwrapped.cell.emulator.world
-    # Allocated before the clock runs (an MjData costs ~0.4 ms; copying a state into one, little).
-    spare = [mujoco.MjData(world.mj_model) for _ in range(200)]
+    period = 1.0 / 15.0
+    ticks_per_step = int(round(period / world.mj_model.opt.timestep))
+    log = StateLog(world.mj_model, 200)     # the state after each of the first 200 steps
     while done < steps:
         env.reset(seed=int(rng.integers(2**31)), options=CONTACT)
         actions = _actions(env.unwrapped.frame.opening_direction, rng, 100)
@@ -56,23 +57,12 @@ def bench_steps(steps: int, seed: int = 0):
         for action in actions:
             _, _, terminated, truncated, _ = env.step(action)
             done += 1
-            if len(states) < 200:
-                state = spare.pop()
-                mujoco.mj_copyData(state, world.mj_model, world.mj_data)
-                states.append(state)
+            log.record(world.mj_data, ticks_per_step)
             if terminated or truncated or done >= steps:
                 break
         elapsed += time.perf_counter() - start
-    period = 1.0 / 15.0
-    ticks_per_step = period / world.mj_model.opt.timestep
     # The same model from the same states, under the torques the controller last applied.
-    m = world.mj_model
-    bare_start = time.perf_counter()
-    ticks = 0
-    for state in states:
-        mujoco.mj_step(m, state, int(round(ticks_per_step)))
-        ticks += int(round(ticks_per_step))
-    bare = time.perf_counter() - bare_start
+    bare, ticks = log.bare_seconds()
     env.close()
     return done / elapsed, ticks / ticks_per_step / bare
 

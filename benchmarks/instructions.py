@@ -57,33 +57,23 @@ def scenario(name: str, seconds: int) -> float:
                          Setup(contact="rigid", sensor_filter=0.01, max_time=seconds))
         return record["metrics"]["sim_s"]
     if name.endswith("-bare"):   # bare mj_step from the states of the scenario's second second
-        import mujoco
         from scenarios import PhysicsBaseline
         base = name[:-len("-bare")]
         cabinet = ptp_cabinet() if base == "ptp" else slot_cabinet()
         baseline, rng = PhysicsBaseline(cabinet), np.random.default_rng(0)
+        baseline.reserve(4.0)
         for i in range(2 if base == "ptp" else 30):
             if i == (1 if base == "ptp" else 15):
-                baseline.states.clear()   # the ticks the scenario's count measures: its second second
+                baseline.log.clear()   # the ticks the scenario's count measures: its second second
             if base == "ptp":
                 ptp_segment(cabinet, i, duration=1.0, advance=baseline.advance)
             else:
                 slot_step(cabinet, rng, advance=baseline.advance)
-        # Two copies of every state, made in both counted runs alike: the second run steps both
-        # sets, the first one set, so the difference is stepping alone (making an MjData costs
-        # more than the 50 steps that follow it).
-        model, stepped = cabinet.world.mj_model, 0
-        copies = [[], []]
-        for state, ticks in baseline.states:
-            for copy_set in copies:
-                copy = mujoco.MjData(model)
-                mujoco.mj_copyData(copy, model, state)
-                copy_set.append((copy, ticks))
-        for copy_set in copies[:seconds]:
-            for copy, ticks in copy_set:
-                mujoco.mj_step(model, copy, ticks)
-                stepped += ticks
-        return stepped * model.opt.timestep
+        # Both counted runs record alike; the second steps the states twice, the first once, so
+        # the difference is stepping alone (and setting a state, a few hundred values, per 50 steps).
+        for _ in range(seconds):
+            _, stepped = baseline.log.bare_seconds()
+        return seconds * stepped * cabinet.world.mj_model.opt.timestep
     if name == "poll":      # round trips of command 0, a thousand per "second"
         from cabinet_emulator import Emulator
         with Emulator() as emulator:

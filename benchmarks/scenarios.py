@@ -61,41 +61,82 @@ def slot_step(cabinet: Cabinet, rng: np.random.Generator, advance=None) -> float
     return 1 / SERVO_RATE
 
 
+class StateLog:
+    """MuJoCo states of a run, recorded as it goes, and the bare physics' cost from them. A state is
+    MuJoCo's integration state (``mj_getState``: time, positions, velocities, controls, applied
+    forces, the solver's warm start: what ``mj_step`` continues from, bit for bit) in a row of
+    an array allocated beforehand. Copying a whole ``MjData`` instead (``mj_copyData``, as this
+    benchmark once did) took ~250 µs for the slot scene's 13.6 MB arena, several µs per tick of
+    the run it was meant to observe, and left the run's caches cold."""
+
+    SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def __init__(self, model: mujoco.MjModel, capacity: int) -> None:
+        self.model, self.count = model, 0
+        self.states = np.empty((capacity, mujoco.mj_stateSize(model, self.SPEC)))
+        self.ticks = np.zeros(capacity, dtype=np.int64)
+        self._data = mujoco.MjData(model)
+
+    def record(self, data: mujoco.MjData, ticks: int, grow: bool = False) -> bool:
+        """Keep the state of ``data``, from which ``ticks`` ticks follow; when full, False, or
+        with ``grow`` twice the room (an allocation inside the run: reserve enough instead)."""
+        if self.count == len(self.states):
+            if not grow:
+                return False
+            self.states = np.concatenate([self.states, np.empty_like(self.states)])
+            self.ticks = np.concatenate([self.ticks, np.zeros_like(self.ticks)])
+        mujoco.mj_getState(self.model, data, self.states[self.count], self.SPEC)
+        self.ticks[self.count] = ticks
+        self.count += 1
+        return True
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def bare_seconds(self) -> tuple[float, int]:
+        """(wall-clock seconds, ticks) of bare ``mj_step`` from every recorded state for the ticks
+        that followed it, under the controls and forces last applied; the state is set outside
+        the timed calls."""
+        elapsed, stepped, data = 0.0, 0, self._data
+        for state, ticks in zip(self.states[:self.count], self.ticks[:self.count].tolist()):
+            mujoco.mj_setState(self.model, data, state, self.SPEC)
+            start = time.perf_counter()
+            mujoco.mj_step(self.model, data, ticks)
+            elapsed += time.perf_counter() - start
+            stepped += ticks
+        return elapsed, stepped
+
+
 class PhysicsBaseline:
     """Records the plant's state every ``every`` ticks of a run (``advance`` replaces the cabinet's)
     and times bare ``mj_step`` from each recorded state for the ticks that followed it, under the
-    torques last applied: what the physics alone costs for the same simulated time. The copies'
-    MjData are allocated before the run (``reserve``): one costs ~0.4 ms, a third of 50 ticks;
-    copying a state into one costs the run well under 1 %."""
+    torques last applied: what the physics alone costs for the same simulated time (``StateLog``)."""
 
     def __init__(self, cabinet: Cabinet, every: int = 50) -> None:
         self.cabinet, self.every = cabinet, every
         self.model = cabinet.world.mj_model
-        self.states: list[tuple[mujoco.MjData, int]] = []
-        self._spare: list[mujoco.MjData] = []
+        self.log: StateLog | None = None
 
     def reserve(self, seconds: float) -> None:
-        """Allocate the copies a run of ``seconds`` simulated seconds will record (call before timing it)."""
+        """Room for the states of a run of ``seconds`` simulated seconds (call before timing it),
+        advanced in steps of at least ``every`` ticks (a step splits into two chunks at most)."""
         ticks = int(round(seconds / self.model.opt.timestep))
-        self._spare.extend(mujoco.MjData(self.model) for _ in range(ticks // self.every + 2))
+        self.log = StateLog(self.model, 2 * (ticks // self.every + 2))
 
     def advance(self, seconds: float) -> None:
-        dt = self.cabinet.world.mj_model.opt.timestep
+        if self.log is None:
+            self.reserve(seconds)
+        dt = self.model.opt.timestep
         ticks = int(round(seconds / dt))
         while ticks > 0:
             chunk = min(self.every, ticks)
-            state = self._spare.pop() if self._spare else mujoco.MjData(self.model)
-            mujoco.mj_copyData(state, self.model, self.cabinet.world.mj_data)
-            self.states.append((state, chunk))
+            self.log.record(self.cabinet.world.mj_data, chunk, grow=True)
             self.cabinet.advance(chunk * dt)
             ticks -= chunk
 
     def seconds_per_step(self) -> float:
         """Wall-clock seconds of one bare mj_step, over all recorded states (consumes them)."""
-        start, steps = time.perf_counter(), 0
-        for state, ticks in self.states:
-            mujoco.mj_step(self.model, state, ticks)
-            steps += ticks
-        elapsed = time.perf_counter() - start
-        self.states.clear()
+        elapsed, steps = self.log.bare_seconds() if self.log is not None else (0.0, 0)
+        if self.log is not None:
+            self.log.clear()
         return elapsed / max(steps, 1)
