@@ -26,6 +26,7 @@ from .motion import (
 )
 from .motion.base import N_AXES
 from .motion.servo import _servo_reference, reference_of
+from .motion.tracking import track_arrays
 
 __all__ = ["Arm"]
 
@@ -114,6 +115,7 @@ class Arm:
         # The compiled servo loop's inputs and outputs, allocated once.
         self._ahead = np.empty((LOOP_TICKS, 12))            # a servo's Ruckig states x, ẋ per tick
         self._postures = np.empty((LOOP_TICKS, 3, N_AXES))  # the posture reference (q, q̇, q̈) per tick
+        self._solved = np.zeros(LOOP_TICKS, dtype=np.bool_)  # ... and whether its posture IK ran on it
         self._loop_state = np.zeros(3, dtype=np.int64)   # refresh countdown, world quiet, exceeded bits
         self._times = np.zeros(1)                         # the last tick's start time
         self._ahead_joint = np.empty((LOOP_TICKS, 3, N_AXES))  # a joint motion's q, q̇, q̈ per tick
@@ -348,51 +350,37 @@ class Arm:
         stepping = world.compiled_stepping()
         if stepping is None:
             return 0
-        dt, ahead, postures = self.dt, self._ahead, self._postures
-        checkpoint, start_posture, since = servo.checkpoint(), tracker.reference, self._ticks_since_ik
-        posture, solved, n, advanced = start_posture, [], 0, 0   # solved: (tick, its joint reference)
-        while n < min(count, LOOP_TICKS) and servo.moving:
-            x, xd = servo.advance(dt)
-            advanced += 1
-            ahead[n, :6], ahead[n, 6:] = x, xd
-            if since + 1 < POSTURE_IK_TICKS:
-                since += 1
-                postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, 0.0
-            else:                                       # the posture IK's tick, as _next_reference solves it
-                try:
-                    posture = tracker.track(servo.reference_at(x, xd), (since + 1) * dt)
-                except MotionError:
-                    break                               # that tick fails in Python
-                since = 0
-                postures[n, 0], postures[n, 1], postures[n, 2] = posture.q, posture.qd, posture.qdd
-                solved.append((n, posture))
-            n += 1
-        if n < 2:                                   # not worth a call: put the servo and the tracker back
-            servo.restore(checkpoint)
-            tracker.reference = start_posture
+        dt, ahead, postures, solved = self.dt, self._ahead, self._postures, self._solved
+        start_posture, since = tracker.reference, self._ticks_since_ik
+        n = servo.sample_ahead(dt, min(count, LOOP_TICKS), ahead)
+        values = np.empty(18)
+        n = _servo_plan(ahead, n, since, POSTURE_IK_TICKS, servo.start_rotation, values, start_posture.q,
+                        start_posture.qd, dt, postures, solved, *tracker.arrays())
+        if n < 2:                                   # not worth a call (or the IK fails now): tick() does it
             return 0
         model = controller.model
         pattern, pattern_on, pattern_start = controller.overlay_inputs()
         loop = self._loop_state
         loop[0], loop[1] = controller.refresh_countdown, world.quiet
-        values = np.empty(18)
         done, status = _servo_ticks(ahead, n, servo.start_rotation, values, model.chain, model.tool, world.position,
                                     world.velocity, world.acceleration, postures, pattern, pattern_on, pattern_start,
                                     *controller.law_arrays, controller.stop_on_max_force, world.command, loop,
                                     self._times, *stepping, dt, self._safe_speed_min, self._speed_reserve_min)
         ticked = done + (status != _LOOP_DONE)      # the last one perhaps unfinished
-        if ticked < advanced:                       # the servo, the tracker and the count where that tick left them
-            servo.restore(checkpoint)
-            for _ in range(ticked):
-                servo.advance(dt)
-        last = [entry for entry in solved if entry[0] < ticked]
-        tracker.reference = last[-1][1] if last else start_posture
-        self._ticks_since_ik = ticked - 1 - last[-1][0] if last else self._ticks_since_ik + ticked
+        servo.skip(dt, ticked)
+        last = -1                                   # the last posture IK's tick among those
+        for k in range(ticked):
+            if solved[k]:
+                last = k
+        if last >= 0:
+            tracker.reference = JointReference(postures[last, 0].copy(), postures[last, 1].copy(),
+                                               postures[last, 2].copy())
+        self._ticks_since_ik = ticked - 1 - last if last >= 0 else self._ticks_since_ik + ticked
         controller.time = float(self._times[0])
         controller.refresh_countdown, world.quiet = int(loop[0]), bool(loop[1])
         servo.reference = reference_of(values)
-        if last and last[-1][0] == ticked - 1:      # it ended on the posture IK's tick
-            joint = last[-1][1]
+        if last == ticked - 1:                      # it ended on the posture IK's tick
+            joint = tracker.reference
             self.reference = JointReference(joint.q, joint.qd, joint.qdd, servo.reference)
         else:
             posture = tracker.reference
@@ -599,6 +587,33 @@ def _servo_law(x, xd, start_rotation, values, chain, tool, q, qd, ref_q, ref_qd,
     for i in range(command.shape[0]):
         command[i] = out[0, i]
     return exceeded
+
+
+@jit
+def _servo_plan(ahead, n, since, ik_ticks, start_rotation, values, q_start, qd_start, dt, postures, solved, chain,
+                tool, q_min, q_max, tol2, unlocked, max_step, damping):
+    """The posture references of ``n`` servo ticks with the Ruckig states ``ahead``, as
+    ``Arm._next_reference`` makes them: the previous posture IK's q and q̇ (and no q̈), and every
+    ``ik_ticks``-th tick (counting on from ``since``) a new one (``track_arrays``: CartesianToJoint.track)
+    towards that tick's reference, marked in ``solved``. Returns how many ticks are planned: all
+    ``n`` but when a posture IK fails, up to that tick (which then fails in Python)."""
+    q, qd = q_start.copy(), qd_start.copy()
+    for k in range(n):
+        if since + 1 < ik_ticks:
+            since += 1
+            postures[k, 0], postures[k, 1], postures[k, 2] = q, qd, 0.0
+            solved[k] = False
+            continue
+        _servo_reference(ahead[k, :6], ahead[k, 6:], start_rotation, values)
+        reached, q, qd, qdd = track_arrays(values[:3], values[3:12].reshape((3, 3)), values[12:15], values[15:], q,
+                                           qd, (since + 1) * dt, chain, tool, q_min, q_max, tol2, unlocked, max_step,
+                                           damping)
+        if not reached:
+            return k
+        since = 0
+        postures[k, 0], postures[k, 1], postures[k, 2] = q, qd, qdd
+        solved[k] = True
+    return n
 
 
 # How _servo_ticks ended: all its ticks done, or the last one stopped where Python takes over.

@@ -151,9 +151,10 @@ def test_the_servo_tick_and_the_compiled_loop_are_the_general_tick_to_the_last_b
     assert loop[0] == general[0]
 
 
-def _slot_run(loop: bool, prepare, steps: int = 12):
-    """The slot's extraction after ``prepare(cabinet)``, with the compiled servo loop or without;
-    a hash of the run, and the statuses the loop ended with."""
+def _slot_run(loop: bool, prepare, steps: int = 12, each_step=None):
+    """The slot's extraction after ``prepare(cabinet)`` (and ``each_step(cabinet, step)`` before
+    each step), with the compiled servo loop or without; a hash of the run, the statuses the loop
+    ended with, and the arm's motion errors."""
     import hashlib
     import sys
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -172,15 +173,23 @@ def _slot_run(loop: bool, prepare, steps: int = 12):
         statuses.append(int(status))
         return done, status
     arm_module._servo_ticks = recorded
+    errors, report = [], arm.on_motion_error
+
+    def reported(message):
+        errors.append(message)
+        report(message)
+    arm.on_motion_error = reported
     try:
-        for _ in range(steps):
+        for step in range(steps):
+            if each_step is not None:
+                each_step(cabinet, step)
             slot_step(cabinet, rng)
             digest.update(cabinet.world.q.tobytes() + cabinet.world.qd.tobytes() +
                           cabinet.world.external_torque().tobytes() + cabinet.arm.controller.last_force.tobytes())
         digest.update(str(cabinet.settings.last_error).encode() + cabinet.last_refusal.encode())
     finally:
         arm_module._servo_ticks = compiled
-    return digest.hexdigest(), statuses
+    return digest.hexdigest(), statuses, " ".join(errors)
 
 
 def _friction_loss(cabinet):
@@ -206,33 +215,37 @@ def test_the_compiled_loop_hands_its_exceptions_to_python_and_the_run_stays_the_
 
     for prepare, status in ((_friction_loss, _LOOP_SENSE), (_supervised, _LOOP_SUPERVISE),
                             (_deviation_trips, _LOOP_EXCEEDED)):
-        with_loop, statuses = _slot_run(True, prepare)
-        without, none = _slot_run(False, prepare)
+        with_loop, statuses, _ = _slot_run(True, prepare)
+        without, none, _ = _slot_run(False, prepare)
         assert status in statuses and not none, (prepare.__name__, statuses)
         assert with_loop == without, prepare.__name__
 
 
-def test_a_posture_ik_that_fails_ahead_of_the_loop_fails_its_tick_as_in_python(monkeypatch):
-    """The loop solves the posture IKs of its ticks before it runs them; one that fails (here: any
-    target 1 cm along the slot from the first, planted) ends the plan there, and that tick fails
-    the servo as the tick by tick run does, with the same run before and after."""
-    from cabinet_emulator.motion import MotionError, tracking
+def test_a_posture_ik_that_fails_ahead_of_the_loop_fails_its_tick_as_in_python():
+    """The loop solves the posture IKs of its ticks before it runs them (``_servo_plan``); one
+    that fails (planted: from the sixth step on no IK converges, its tolerance is zero) ends the
+    plan there, and that tick fails the servo as the tick by tick run does, with the same run
+    before and after."""
+    from cabinet_emulator import arm as arm_module
 
-    start, raised = {}, []
-    track = tracking.CartesianToJoint.track
+    plans, plan = [], arm_module._servo_plan
 
-    def failing(self, target, dt):
-        y = float(target.position[1])
-        origin = start.setdefault("y", y)
-        if y - origin > 0.01:
-            raised.append(y)
-            raise MotionError("planted: no IK beyond 1 cm")
-        return track(self, target, dt)
-    monkeypatch.setattr(tracking.CartesianToJoint, "track", failing)
-    with_loop, _ = _slot_run(True, lambda cabinet: None)
-    start.clear()
-    without, _ = _slot_run(False, lambda cabinet: None)
-    assert raised, "the planted IK failure never happened"
+    def recorded(ahead, n, *args):
+        planned = plan(ahead, n, *args)
+        plans.append((n, planned))
+        return planned
+
+    def planted(cabinet, step):
+        if step == 5:
+            cabinet.arm._tracker.ik_tolerance = 0.0
+    arm_module._servo_plan = recorded
+    try:
+        with_loop, _, failed = _slot_run(True, lambda cabinet: None, each_step=planted)
+    finally:
+        arm_module._servo_plan = plan
+    without, _, also_failed = _slot_run(False, lambda cabinet: None, each_step=planted)
+    assert any(2 <= planned < n for n, planned in plans), plans      # cut short ahead of the loop
+    assert failed and also_failed and "unreachable" in failed
     assert with_loop == without
 
 

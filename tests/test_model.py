@@ -185,6 +185,39 @@ def test_hot_calls_return_independent_arrays():
     np.testing.assert_allclose(g1, m.gravity(np.zeros(7)))
 
 
+def test_the_servo_ik_jacobian_is_pinocchios_to_the_bit():
+    """The Cartesian servo's posture IK computes q̇ = J⁺·twist in compiled code with the TCP
+    Jacobian of ``forward_as_pinocchio``, which follows Pinocchio's order of operations so that
+    the runs stay what they were when Pinocchio computed it: every frame and the Jacobian equal
+    to the last bit (the iiwa 14, with and without a tool, over the whole joint range)."""
+    m = RobotModel("iiwa14")
+    data = m.pin_model.createData()
+    rotations, origins, J = np.empty((8, 3, 3)), np.empty((8, 3)), np.empty((6, 7))
+    rng = np.random.default_rng(11)
+    for tool in (None, make_tool()):
+        m.set_tool(tool)
+        for q in random_q(m, rng, 3000):
+            chain.forward_as_pinocchio(m.chain, m.tool, q, rotations, origins)
+            chain.jacobian(rotations, origins, J)
+            pin.forwardKinematics(m.pin_model, data, q)
+            for i in range(7):
+                assert np.array_equal(rotations[i], data.oMi[i + 1].rotation), (q, i)
+                assert np.array_equal(origins[i], data.oMi[i + 1].translation), (q, i)
+            p, R = m.tcp_pose(q)
+            assert np.array_equal(origins[7], p) and np.array_equal(rotations[7], R), q
+            assert np.array_equal(J, m.jacobian(q)), q
+    # The laws' own order differs in the last bits (the same frames to rounding, as tested above):
+    # what this test pins down is not true of any order.
+    local, other = np.empty((7, 3, 3)), np.empty((8, 3, 3))
+    differ = 0
+    for q in random_q(m, rng, 200):
+        chain.forward_as_pinocchio(m.chain, m.tool, q, rotations, origins)
+        chain.local_rotations(m.chain, q, local)
+        chain.forward(m.chain, m.tool, local, other, np.empty((8, 3)))
+        differ += not np.array_equal(rotations, other)
+    assert differ > 100
+
+
 def test_ik_round_trips_reachable_poses():
     m = RobotModel()
     m.set_tool(make_tool())

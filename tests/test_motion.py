@@ -360,6 +360,80 @@ def test_cartesian_servo_turns_the_short_way_past_pi():
     assert turned < 0.3 and np.abs(servo.reference.rotation - goal).max() < 1e-12
 
 
+def test_cartesian_servo_samples_ahead_what_it_would_step_to_the_bit():
+    """The compiled servo loop takes a batch of the servo's states at once (``sample_ahead``, in
+    compiled code from Ruckig's profiles): the same states as ``advance`` tick by tick, and
+    ``skip`` leaves the servo where those ticks would have, re-targeted as a stream is."""
+    rng = np.random.default_rng(4)
+    servo = CartesianServo([0.5, 0.0, 0.5], np.eye(3), CartesianLimits(0.2, 1.0, 10.0, 0.5, 2.0, 20.0))
+    out, compiled = np.empty((100, 12)), 0
+    for step in range(150):
+        position = servo.reference.position + rng.uniform(-0.02, 0.02, 3)
+        servo.set_target(position, abc_to_matrix(rng.uniform(-0.3, 0.3, 3)) if step % 3 else servo.reference.rotation)
+        compiled += servo._profiles is not None
+        count = int(rng.integers(2, 100))
+        n = servo.sample_ahead(DT, count, out)
+        before, rows = (servo._t, servo._state), []
+        while len(rows) < count and not servo.at_goal:
+            x, xd = servo.advance(DT)
+            rows.append(list(x) + list(xd))
+        assert n == len(rows) and out[:n].tolist() == rows, step
+        servo._t, servo._state = before
+        taken = int(rng.integers(0, n + 1))
+        for _ in range(taken):
+            servo.advance(DT)
+        stepped = (servo._t, list(servo._state))
+        servo._t, servo._state = before
+        servo.skip(DT, taken)
+        assert (servo._t, list(servo._state)) == stepped, step
+        servo.reference = servo.reference_at(*servo._state[:2])
+    assert compiled == 150
+
+
+def test_the_compiled_sampling_of_ruckig_plans_is_ruckigs_own_to_the_bit():
+    """Ruckig plans as a servo makes them (six DoFs, phase synchronisation), from states that
+    need a brake pre-trajectory too: the compiled sampling gives Trajectory.at_time's states to
+    the last bit at every tick; a plan whose own sampling disagrees is left to Ruckig."""
+    import ruckig
+    from cabinet_emulator.motion.servo import _profile_arrays, _sample_state
+
+    rng, otg, state = np.random.default_rng(8), ruckig.Ruckig(6), np.empty((3, 6))
+    braking = samples = 0
+    for _ in range(300):
+        inp = ruckig.InputParameter(6)
+        inp.current_position = rng.uniform(-0.1, 0.1, 6).tolist()
+        inp.current_velocity = (rng.uniform(-0.3, 0.3, 6) * (rng.random() < 0.7)).tolist()
+        inp.current_acceleration = (rng.uniform(-2, 2, 6) * (rng.random() < 0.5)).tolist()
+        inp.target_position = (np.array(inp.current_position) + rng.uniform(-0.02, 0.02, 6) * (rng.random(6) < 0.8)).tolist()
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.2] * 3 + [0.5] * 3, [1.0] * 3 + [2.0] * 3, [10.0] * 3 + [20.0] * 3
+        inp.synchronization = ruckig.Synchronization.Phase
+        trajectory = ruckig.Trajectory(6)
+        assert otg.calculate(inp, trajectory) in (ruckig.Result.Working, ruckig.Result.Finished)
+        arrays = _profile_arrays(trajectory, trajectory.duration)
+        assert arrays is not None
+        braking += arrays[1][:, 0].max() > 0
+        for t in np.arange(1, int(trajectory.duration / DT)) * DT:
+            _sample_state(*arrays, t, state)
+            assert [row.tolist() for row in state] == list(trajectory.at_time(t)), t
+            samples += 1
+    assert braking > 50 and samples > 50_000
+
+    class Disagreeing:          # a Ruckig whose sampling is not the one the compiled code follows
+        def __init__(self, plan):
+            self.profiles, self.duration, self._plan = plan.profiles, plan.duration, plan
+        def at_time(self, t):
+            x, xd, xdd = self._plan.at_time(t)
+            return [x[0] + 1e-9] + x[1:], xd, xdd
+    assert _profile_arrays(Disagreeing(trajectory), trajectory.duration) is None
+    servo = CartesianServo([0.5, 0.0, 0.5], np.eye(3), CartesianLimits(0.2, 1.0, 10.0))
+    servo.set_target([0.51, 0.0, 0.5], np.eye(3))
+    servo._trajectory = Disagreeing(servo._trajectory)
+    servo._profiles = _profile_arrays(servo._trajectory, servo._duration)
+    out = np.empty((5, 12))
+    assert servo._profiles is None and servo.sample_ahead(DT, 5, out) == 5
+    assert out[0, 0] == servo._trajectory.at_time(DT)[0][0]
+
+
 # ------------------------------------------------------------------ Cartesian → joint (with IK)
 
 class DhIiwa14:
@@ -515,8 +589,11 @@ def test_planned_circ_in_joint_space(model):
                        atol=1e-12)
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_tracker_converts_a_cartesian_servo_to_joint_references(model):
+def test_tracker_converts_a_cartesian_servo_to_joint_references():
+    # The tracker runs on the model's compiled chain (it tracks inside the compiled servo loop),
+    # so it takes the real model, not the DH stand-in.
+    from cabinet_emulator.model import RobotModel
+    model = RobotModel("iiwa14")
     p0, r0 = model.tcp_pose(Q_HOME)
     servo = CartesianServo(p0, r0, CartesianLimits(0.2, 1.0, 10.0))
     tracker = CartesianToJoint(model, JointReference.at_rest(Q_HOME))

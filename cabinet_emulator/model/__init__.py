@@ -56,6 +56,9 @@ class RobotModel:
     thread its own RobotModel (construction takes a few milliseconds).
     """
 
+    #: Largest joint change of one IK iteration (rad).
+    max_ik_step = _MAX_IK_STEP
+
     def __init__(self, robot: str = "iiwa14"):
         if robot not in _A_MAX:
             raise ValueError(f"unknown robot {robot!r}; known: {sorted(_A_MAX)}")
@@ -89,7 +92,8 @@ class RobotModel:
         self.chain, self._last_alignment = chain_array(model)
         self.tool = tool_array(self._last_alignment, flange.placement.rotation, flange.placement.translation)
         self._data = model.createData()
-        self._unlocked = np.zeros(model.nv, dtype=bool)
+        #: The IK's mask of locked joints when none is (``ik``'s default).
+        self.unlocked = np.zeros(model.nv, dtype=bool)
         self.last_ik_iterations = 0
         # Pinocchio versions differ on whether crba fills the lower triangle; check once.
         M = pin.crba(model, self._data, np.full(model.nq, 0.5))
@@ -165,7 +169,7 @@ class RobotModel:
         quadratic: from a seed one control tick away it takes one iteration.
         `last_ik_iterations` records how many Jacobian steps the last call took.
         """
-        mask = self._unlocked
+        mask = self.unlocked
         if locked:
             mask = np.zeros(self.pin_model.nv, dtype=bool)
             mask[list(locked)] = True
@@ -188,4 +192,4 @@ class RobotModel:
         return _chain.ik_along_line(
             self.chain, self.tool, np.asarray(rotation, dtype=np.float64), np.asarray(start, dtype=np.float64),
             np.asarray(direction, dtype=np.float64), float(length), steps, np.asarray(q_start, dtype=np.float64),
-            self.q_min, self.q_max, float(tolerance) ** 2, self._unlocked, _MAX_IK_STEP, float(max_jump))
+            self.q_min, self.q_max, float(tolerance) ** 2, self.unlocked, _MAX_IK_STEP, float(max_jump))

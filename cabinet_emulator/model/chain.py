@@ -168,6 +168,46 @@ def jacobian(rotations, origins, J):
 
 
 @jit
+def _eigen_row(r, a0, a1, a2, b0, b1, b2):
+    """Row r of a 3×3 product's entry as Eigen sums it in Pinocchio's build: rows 0 and 1 as a
+    packet, k = 0, 1, 2 in turn; row 2 alone, the last two products first."""
+    if r < 2:
+        return (a0 * b0 + a1 * b1) + a2 * b2
+    return a0 * b0 + (a1 * b1 + a2 * b2)
+
+
+@jit
+def forward_as_pinocchio(chain, tool, q, rotations, origins):
+    """``forward`` in the order of operations of Pinocchio's forward kinematics for joints about
+    their z axes (the iiwa 14's): the same frames, to the bit, as Pinocchio computes them (it
+    turns the placement by Rz(q) as c·x + s·y for the first column and z × that for the second).
+    The servo's posture IK takes its Jacobian from here, so that it runs in compiled code and
+    the runs stay the same as when it asked Pinocchio; ``forward`` (the torque laws') keeps its
+    own order for the same reason. tests/test_model.py compares both with Pinocchio."""
+    n = q.shape[0]
+    for i in range(n + 1):
+        if i < n:
+            c, s = math.cos(q[i]), math.sin(q[i])
+            x = (c * chain[i, 0] + s * chain[i, 1], c * chain[i, 3] + s * chain[i, 4], c * chain[i, 6] + s * chain[i, 7])
+            z = (chain[i, 2], chain[i, 5], chain[i, 8])
+            y = _cross(z, x)
+            offset = _row3(chain, i, _TRANSLATION)
+        else:
+            x, y, z = (tool[0], tool[3], tool[6]), (tool[1], tool[4], tool[7]), (tool[2], tool[5], tool[8])
+            offset = (tool[9], tool[10], tool[11])
+        for r in range(3):
+            if i == 0:
+                rotations[0, r, 0], rotations[0, r, 1], rotations[0, r, 2] = x[r], y[r], z[r]
+                origins[0, r] = offset[r]
+            else:
+                a0, a1, a2 = rotations[i - 1, r, 0], rotations[i - 1, r, 1], rotations[i - 1, r, 2]
+                rotations[i, r, 0] = _eigen_row(r, a0, a1, a2, x[0], x[1], x[2])
+                rotations[i, r, 1] = _eigen_row(r, a0, a1, a2, y[0], y[1], y[2])
+                rotations[i, r, 2] = _eigen_row(r, a0, a1, a2, z[0], z[1], z[2])
+                origins[i, r] = origins[i - 1, r] + _eigen_row(r, a0, a1, a2, offset[0], offset[1], offset[2])
+
+
+@jit
 def rnea(chain, local, qd, qdd, tau, links):
     """Inverse dynamics τ = M(q)·q̈ + C(q, q̇)·q̇ + g(q) into ``tau``: Newton-Euler in the links'
     frames, ``links`` (n, 6) holding each link's force and moment."""

@@ -82,6 +82,7 @@ class CartesianServo:
                        [0.0] * 6, [0.0] * 6)
         self.reference = self.reference_at(*self._state[:2])
         self._trajectory = None
+        self._profiles = None   # the plan's Ruckig profiles as arrays, for _sample_ahead
         self._duration = 0.0
         self._t = 0.0
 
@@ -99,6 +100,7 @@ class CartesianServo:
         inp.minimum_duration = self.minimum_duration
         self._trajectory = _calculate(inp, 6)
         self._duration, self._t, self._target = float(self._trajectory.duration), 0.0, target
+        self._profiles = _profile_arrays(self._trajectory, self._duration)
 
     def _nearest_rotation_vector(self, rotation: np.ndarray) -> np.ndarray:
         # Plain floats: norms of 3-vectors in numpy cost a microsecond each, and a servo is
@@ -142,12 +144,37 @@ class CartesianServo:
             self._state = self._trajectory.at_time(self._t)
         return self._state[0], self._state[1]
 
-    def checkpoint(self):
-        """Where the plan is (for ``restore``): a caller may advance it ahead of its ticks."""
-        return self._t, self._state
+    def sample_ahead(self, dt: float, count: int, out: np.ndarray) -> int:
+        """The states the next ``advance(dt)`` calls would give, while the servo moves, up to
+        ``count`` of them, into the rows of ``out`` (x then ẋ, 12 values); returns how many. The
+        servo itself does not move: ``skip`` moves it on by the ticks that were run."""
+        trajectory, duration, t = self._trajectory, self._duration, self._t
+        if trajectory is None:
+            return 0
+        if self._profiles is not None:
+            return _sample_ahead(*self._profiles, t, dt, duration, self._target, count, out)
+        at_time, end, rows = trajectory.at_time, self._target.tolist() + [0.0] * 6, []
+        while len(rows) < count and t < duration:
+            t += dt                      # accumulated as advance does, to the same times
+            if t >= duration:
+                rows.append(end)
+            else:
+                x, xd, _ = at_time(t)
+                rows.append(x + xd)
+        if rows:
+            out[:len(rows)] = rows
+        return len(rows)
 
-    def restore(self, checkpoint) -> None:
-        self._t, self._state = checkpoint
+    def skip(self, dt: float, ticks: int) -> None:
+        """``ticks`` calls of ``advance(dt)`` while moving, without their states but the last."""
+        if ticks == 0:
+            return
+        for _ in range(ticks):
+            self._t += dt
+        if self._t >= self._duration:
+            self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
+        else:
+            self._state = self._trajectory.at_time(self._t)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
@@ -159,6 +186,90 @@ class CartesianServo:
     @property
     def at_goal(self) -> bool:
         return self._trajectory is None or self._t >= self._duration
+
+
+def _profile_arrays(trajectory, duration: float):
+    """A Ruckig plan's profiles as arrays for ``_sample_ahead``: per DoF a row of its seven phase
+    durations, jerks and the eight phase-start positions, velocities and accelerations, and a row
+    of its brake pre-trajectory (duration, two phases' durations, positions, velocities,
+    accelerations and jerks). None when the compiled sampling does not give Ruckig's own states
+    to the bit at three times of the plan (another Ruckig than the one it was written against):
+    then the servo samples through Ruckig."""
+    sections = trajectory.profiles
+    if len(sections) != 1:
+        return None
+    phases, brakes = [], np.zeros((len(sections[0]), 11))
+    for dof, profile in enumerate(sections[0]):
+        phases.append(profile.t + profile.j + profile.p + profile.v + profile.a)
+        brake = profile.brake
+        if brake.duration > 0:
+            brakes[dof] = [brake.duration] + brake.t + brake.p + brake.v + brake.a + brake.j
+    arrays = (np.array(phases), brakes)
+    if arrays[0].shape != (len(phases), 38):
+        return None
+    state = np.empty((3, len(phases)))
+    for t in (0.25 * duration, 0.5 * duration, 0.9 * duration):
+        _sample_state(*arrays, t, state)
+        if [row.tolist() for row in state] != list(trajectory.at_time(t)):
+            return None
+    return arrays
+
+
+@jit
+def _integrate(t, p, v, a, j):
+    """Ruckig's state t after a phase start, in its arithmetic."""
+    return p + t * (v + t * (a / 2 + t * j / 6)), v + t * (a + t * j / 2), a + t * j
+
+
+@jit
+def _sample_state(phases, brakes, time, state):
+    """Ruckig's Trajectory.at_time(time) of a one-section plan before its end, into ``state``
+    (positions, velocities, accelerations): per DoF the brake pre-trajectory first, then the phase
+    the time falls in (the last one held on past a DoF's own end), as Ruckig samples it."""
+    for d in range(phases.shape[0]):
+        t = time
+        if brakes[d, 0] > 0:
+            if t < brakes[d, 0]:
+                k = 0 if t < brakes[d, 1] else 1
+                if k > 0:
+                    t -= brakes[d, 1]
+                state[0, d], state[1, d], state[2, d] = _integrate(t, brakes[d, 3 + k], brakes[d, 5 + k],
+                                                                   brakes[d, 7 + k], brakes[d, 9 + k])
+                continue
+            t -= brakes[d, 0]
+        ends, k = 0.0, 0          # the phases' end times, summed as Ruckig sums them
+        while k < 7:
+            end = phases[d, 0] if k == 0 else ends + phases[d, k]
+            if end > t:
+                break
+            ends, k = end, k + 1
+        if k == 7:                 # past this DoF's profile: its last state, accelerating on
+            state[0, d], state[1, d], state[2, d] = _integrate(t - ends, phases[d, 21], phases[d, 29],
+                                                               phases[d, 37], 0.0)
+            continue
+        if k > 0:
+            t -= ends
+        state[0, d], state[1, d], state[2, d] = _integrate(t, phases[d, 14 + k], phases[d, 22 + k],
+                                                           phases[d, 30 + k], phases[d, 7 + k])
+
+
+@jit
+def _sample_ahead(phases, brakes, t, dt, duration, target, count, out):
+    """CartesianServo.sample_ahead in compiled code: up to ``count`` ticks' states (x, ẋ) while
+    the plan runs, at the times ``advance`` reaches (t += dt), the target at rest from its end."""
+    state = np.empty((3, phases.shape[0]))
+    n = 0
+    while n < count and t < duration:
+        t += dt
+        if t >= duration:
+            for d in range(phases.shape[0]):
+                out[n, d], out[n, 6 + d] = target[d], 0.0
+        else:
+            _sample_state(phases, brakes, t, state)
+            for d in range(phases.shape[0]):
+                out[n, d], out[n, 6 + d] = state[0, d], state[1, d]
+        n += 1
+    return n
 
 
 def reference_of(values: np.ndarray) -> CartesianReference:

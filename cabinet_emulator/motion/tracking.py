@@ -15,7 +15,7 @@ from .joint import _check_start
 from .rotation import _rotation_vector
 from .cartesian import _PathMotion
 from ..jit import jit
-from ..model.chain import spd_solve
+from ..model.chain import forward_as_pinocchio, ik as _ik, jacobian as _jacobian, spd_solve
 
 
 @jit
@@ -57,19 +57,48 @@ class CartesianToJoint:
         self.ik_tolerance = ik_tolerance
         self.reference = _check_start(start)
 
+    def arrays(self):
+        """What ``track_arrays`` takes after the target and the previous solution: the model's
+        arrays, the IK's settings and the damping (for callers that track in compiled code)."""
+        model = self.model
+        return (model.chain, model.tool, model.q_min, model.q_max, float(self.ik_tolerance) ** 2,
+                model.unlocked, model.max_ik_step, float(self.damping))
+
     def track(self, target: CartesianReference, dt: float) -> JointReference:
         if not dt > 0:
             raise InvalidMotionParameter(f"dt must be > 0, got {dt!r}")
-        # Seeded with the first-order prediction q + q̇·dt, IK converges in one iteration per tick.
-        seed = self.reference.q + self.reference.qd * dt
-        q = self.model.ik(target.position, target.rotation, seed,
-                          position_tolerance=self.ik_tolerance, rotation_tolerance=self.ik_tolerance)
-        if q is None or not self.model.within_limits(q):
+        reference = self.reference
+        reached, q, qd, qdd = track_arrays(target.position, target.rotation, target.linear_velocity,
+                                           target.angular_velocity, reference.q, reference.qd, dt, *self.arrays())
+        if not reached:
             raise UnreachableTarget("no IK solution within the joint limits for the TCP target")
-        q = np.asarray(q, dtype=np.float64)
-        qd = _joint_rate(self.model.jacobian(q), target.linear_velocity, target.angular_velocity, self.damping)
-        self.reference = JointReference(q, qd, (qd - self.reference.qd) / dt)
+        self.reference = JointReference(q, qd, qdd)
         return self.reference
+
+
+@jit
+def track_arrays(position, rotation, linear_velocity, angular_velocity, q_previous, qd_previous, dt, chain, tool,
+                 q_min, q_max, tol2, unlocked, max_step, damping):
+    """One tick of CartesianToJoint.track: (reached, q, q̇, q̈). The IK is seeded with the
+    first-order prediction q + q̇·dt, from which it converges in one iteration per tick; reached is
+    False when it does not converge or leaves the joint limits. The Jacobian of q̇ is Pinocchio's
+    to the bit (``forward_as_pinocchio``), as when Pinocchio computed it."""
+    n = q_previous.shape[0]
+    seed = q_previous + qd_previous * dt
+    q, _, converged = _ik(chain, tool, rotation, position, seed, q_min, q_max, tol2, tol2, 100, unlocked, max_step)
+    qd, qdd = np.zeros(n), np.zeros(n)
+    if not converged:
+        return False, q, qd, qdd
+    for i in range(n):
+        if not q_min[i] <= q[i] <= q_max[i]:
+            return False, q, qd, qdd
+    rotations, origins, J = np.empty((n + 1, 3, 3)), np.empty((n + 1, 3)), np.empty((6, n))
+    forward_as_pinocchio(chain, tool, q, rotations, origins)
+    _jacobian(rotations, origins, J)
+    qd = _joint_rate(J, linear_velocity, angular_velocity, damping)
+    for i in range(n):
+        qdd[i] = (qd[i] - qd_previous[i]) / dt
+    return True, q, qd, qdd
 
 
 class PlannedCartesianMotion:
