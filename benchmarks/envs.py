@@ -16,8 +16,10 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -30,8 +32,10 @@ from scenarios import StateLog  # noqa: E402
 
 import iiwa_envs  # noqa: E402,F401
 from iiwa_envs.baseline import full_length_step  # noqa: E402
+from cabinet_emulator.slotted_base import opening_direction  # noqa: E402
 
 CONTACT = dict(gap=0.25e-3, friction=0.5, polar=90.0, azimuth=60.0)
+_CONTACT_DIRECTION = opening_direction(CONTACT["polar"], CONTACT["azimuth"])   # the slot's, base frame
 ENV_ID = "libiiwa/Extraction-v0"
 
 
@@ -67,17 +71,67 @@ def bench_steps(steps: int, seed: int = 0):
     return done / elapsed, ticks / ticks_per_step / bare
 
 
-def bench_vector(num_envs: int, steps: int, seed: int = 0) -> float:
-    vector = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async")
-    rng = np.random.default_rng(seed)
-    try:
-        vector.reset(seed=seed, options=CONTACT)
+class _InContact(gymnasium.Wrapper):
+    """Every reset in the benchmark's contact set-up (CONTACT), also the vector's own resets."""
+
+    def reset(self, *, seed=None, options=None):
+        return self.env.reset(seed=seed, options={**CONTACT, **(options or {})})
+
+
+def _vector_actions(num_envs: int, in_contact: bool, rng):
+    """The actions of one vector step: uniform in the action box, or (in contact) the scripted
+    extraction of bench_steps along the set-up's slot, with noise across it."""
+    if not in_contact:
+        return rng.uniform(-1, 1, size=(num_envs, 3)).astype(np.float32)
+    return np.concatenate([_actions(_CONTACT_DIRECTION, rng, 1) for _ in range(num_envs)])
+
+
+class _Timed(gymnasium.Wrapper):
+    """Times its environment's calls in a worker (a step, or the reset that replaces the step
+    after an episode's end), written to ``folder`` when the vector closes it."""
+
+    def __init__(self, env, folder: str) -> None:
+        super().__init__(env)
+        self._folder, self._times = folder, []
+
+    def step(self, action):
         start = time.perf_counter()
-        for _ in range(steps):
-            vector.step(rng.uniform(-1, 1, size=(num_envs, 3)).astype(np.float32))
-        return num_envs * steps / (time.perf_counter() - start)
-    finally:
-        vector.close()
+        result = self.env.step(action)
+        self._times.append(time.perf_counter() - start)
+        return result
+
+    def reset(self, **kwargs):
+        start = time.perf_counter()
+        result = self.env.reset(**kwargs)
+        self._times.append(time.perf_counter() - start)
+        return result
+
+    def close(self) -> None:
+        np.save(os.path.join(self._folder, f"calls-{os.getpid()}.npy"), np.array(self._times))
+        super().close()
+
+
+def bench_vector(num_envs: int, steps: int, seed: int = 0, in_contact: bool = False):
+    """Under AsyncVectorEnv, with uniform random actions in drawn set-ups (most episodes end in a
+    step or two at the force stop, so resets are half the work) or ``in_contact``: (env steps/s,
+    wall ms per vector step, the workers' mean ms per call, the mean ms of the slower worker's
+    call in each vector step: what lockstep waits for)."""
+    with tempfile.TemporaryDirectory() as folder:
+        wrappers = ([_InContact] if in_contact else []) + [functools.partial(_Timed, folder=folder)]
+        vector = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async", wrappers=wrappers)
+        rng = np.random.default_rng(seed)
+        try:
+            vector.reset(seed=seed, options=CONTACT)
+            start = time.perf_counter()
+            for _ in range(steps):
+                vector.step(_vector_actions(num_envs, in_contact, rng))
+            elapsed = time.perf_counter() - start
+        finally:
+            vector.close()
+        # The workers' files (the probe environment make_vec builds in this process calls little).
+        calls = [np.load(os.path.join(folder, name)) for name in os.listdir(folder)]
+        calls = np.array([c[-steps:] for c in calls if len(c) > steps])
+    return num_envs * steps / elapsed, 1e3 * elapsed / steps, 1e3 * calls.mean(), 1e3 * calls.max(axis=0).mean()
 
 
 def bench_reset(count: int, seed: int = 0):
@@ -105,10 +159,14 @@ def main() -> None:
     rows.append(("  bare mj_step, same simulated time (steps/s)", f"{np.median(bare_rates):.0f}", ""))
     rows.append(("  env ÷ bare physics cost", f"{np.median(bare_rates / env_rates):.2f}×", ""))
     rows.append(("  real-time factor", f"{np.median(env_rates) / 15:.1f}×", "≥ 20×"))
-    one, two = bench_vector(1, steps // 3), bench_vector(2, steps // 3)
-    rows.append(("AsyncVectorEnv, 1 worker (steps/s)", f"{one:.0f}", ""))
-    rows.append(("AsyncVectorEnv, 2 workers (steps/s)", f"{two:.0f}", ""))
-    rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×"))
+    for in_contact, workload in ((False, "random actions, drawn set-ups"), (True, "in contact, scripted")):
+        one, _, _, _ = bench_vector(1, steps // 3, in_contact=in_contact)
+        two, wall, mean, slower = bench_vector(2, steps // 3, in_contact=in_contact)
+        rows.append((f"AsyncVectorEnv, {workload}: 1 worker (steps/s)", f"{one:.0f}", ""))
+        rows.append(("  2 workers (steps/s)", f"{two:.0f}", ""))
+        rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×" if not in_contact else ""))
+        rows.append(("  2 workers: a worker's call / the slower's / vector step (ms)",
+                     f"{mean:.2f} / {slower:.2f} / {wall:.2f}", ""))
     resets = bench_reset(20 if args.quick else 100)
     rows.append(("reset (ms), median (min-max)", f"{1000 * np.median(resets):.1f} "
                  f"({1000 * resets.min():.1f}-{1000 * resets.max():.1f})", ""))
