@@ -19,6 +19,7 @@ from __future__ import annotations
 import atexit
 import errno
 import logging
+import math
 import select
 import socket
 import threading
@@ -91,8 +92,17 @@ class CabinetServer:
 
     def __init__(self, cabinet, codec: Codec, host: str = "127.0.0.1", port: int = 12225,
                  connect: Optional[Tuple[str, int]] = None, allowed_peers: Optional[Iterable[str]] = None,
-                 retry_interval: float = 0.2) -> None:
+                 retry_interval: float = 0.2, spin: float = 0.0) -> None:
         self.cabinet = cabinet
+        #: After answering a frame, how long [s] the loop looks for the next one without sleeping
+        #: (up to the next tick): a peer that exchanges back to back then finds it awake. On a VM
+        #: that halts an idle vCPU, waking the loop costs more than a poll's work (see
+        #: benchmarks/README.md); the daemon spins, an in-process server (a thread of the user's
+        #: process, sharing its GIL) does not.
+        self.spin = float(spin)
+        if not (math.isfinite(self.spin) and self.spin >= 0):
+            raise ValueError(f"spin must be a time ≥ 0 s, got {spin!r}")
+        self._spin_until = 0.0
         self.codec = codec
         self.host, self.port = host, port
         self.connect_to = connect
@@ -189,6 +199,11 @@ class CabinetServer:
                 if self.connect_to is not None:
                     wait = self._dial(wait)
                 peer = self._peer
+                if self._spin_until and (wait is None or wait > 0):
+                    if time.perf_counter() < self._spin_until:
+                        wait = 0.0          # look, do not sleep
+                    else:
+                        self._spin_until = 0.0
                 try:
                     readable, writable, _ = select_(self._readers, self._writers, (), wait)
                 except (OSError, ValueError) as error:   # a socket closed under it: look again
@@ -403,6 +418,8 @@ class CabinetServer:
     def _answer(self, state) -> None:
         reply = self.codec.encode_state(state)
         self.frames += 1
+        if self.spin:
+            self._spin_until = time.perf_counter() + self.spin
         try:
             sent = self._peer.send(reply)
         except (BlockingIOError, InterruptedError):

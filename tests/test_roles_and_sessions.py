@@ -432,6 +432,48 @@ def test_one_thread_serves_the_socket_and_keeps_the_time(clock):
         assert set(threading.enumerate()) - before == started
 
 
+@pytest.mark.parametrize("spin", [0.0, 0.05])
+def test_after_a_reply_the_loop_looks_for_the_next_frame_before_it_sleeps(monkeypatch, spin):
+    """With a spin (the daemon's), the loop's waits after a reply are looks (select with no
+    timeout) until the spin ends, then it sleeps again (manual clock: until a command); without
+    one it sleeps at once. The answers are the same either way."""
+    import select as select_module
+    from cabinet_emulator.server import CabinetServer
+    from libiiwa.protocol import Codec
+
+    waits, real_select = [], select_module.select
+
+    def recording(readers, writers, errors, timeout=None):
+        waits.append(timeout)
+        return real_select(readers, writers, errors, timeout)
+    monkeypatch.setattr(select_module, "select", recording)
+    with Emulator(clock="manual") as emulator:
+        emulator.server.stop()
+        server = CabinetServer(emulator.cabinet, Codec(False), port=0, spin=spin)
+        server.bind()
+        server.start()
+        try:
+            with LibIiwa.connect(*server.address, timeout=5.0) as iiwa:
+                before = len(waits)
+                state = iiwa.state()
+                assert state.is_ready_to_move and state.joint_position.shape == (7,)
+                assert wait_until(lambda: len(waits) > before and waits[-1] is None, 5.0)
+                after = waits[before:]
+        finally:
+            server.stop()
+    looks = [w for w in after if w == 0.0]
+    assert (len(looks) > 0) == (spin > 0), after[:10]
+    assert after[-1] is None                  # asleep again until the next command
+
+
+def test_a_server_refuses_a_spin_that_is_no_time():
+    from cabinet_emulator.server import CabinetServer
+    from libiiwa.protocol import Codec
+    for spin in (-1e-6, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="spin"):
+            CabinetServer(None, Codec(False), spin=spin)
+
+
 def test_a_second_peer_is_refused_while_a_synchronous_motion_runs():
     """The loop reads no command while a synchronous motion owes its reply, but it still refuses
     a second peer at once, not when the motion has ended."""
