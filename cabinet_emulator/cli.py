@@ -11,7 +11,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from libiiwa.link import PeerFilter
+from libiiwa.link import PeerFilter, spin_allowed
 from libiiwa.protocol import DEFAULT_PORT, Codec
 from libiiwa.transforms import abc_to_matrix, matrix_to_abc
 
@@ -21,8 +21,9 @@ from .world import SCENES
 
 log = logging.getLogger("cabinet_emulator")
 
-#: The daemon's spin after each reply [µs] (CabinetServer.spin): long enough for a client's next
-#: poll (a LibIiwa client sends it ~20 µs after the reply), a 1 kHz servo stream pays 10 % of a core.
+#: The daemon's spin after each reply [µs] (CabinetServer.spin) where it may spin (two CPUs or more
+#: to run on: libiiwa.link.spin_allowed): long enough for a client's next poll (a LibIiwa client
+#: sends it ~20 µs after the reply); a 1 kHz servo stream pays 10 % of a core for it.
 DEFAULT_SPIN_US = 100.0
 
 
@@ -98,9 +99,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor-filter", type=float, default=0.0, metavar="SECONDS",
                    help="time constant of a first-order filter on the external torque estimate (default 0: raw)")
     p.add_argument("--timestep", type=float, default=1e-3, help="control and physics period in s (default 0.001)")
-    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="MICROSECONDS",
+    p.add_argument("--spin-us", type=float, default=None, metavar="MICROSECONDS",
                    help="after each reply, look for the next command this long before sleeping: a client "
-                        "that exchanges back to back finds the daemon awake (default %(default)s; 0: sleep at once)")
+                        f"that exchanges back to back finds the daemon awake (default {DEFAULT_SPIN_US:g} with "
+                        "two CPUs or more to run on, else 0: sleep at once)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
 
@@ -131,6 +133,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     if not 0 < args.timestep <= 0.01:
         parser().error("--timestep must be in (0, 0.01] s")
+    if args.spin_us is None:       # not given: spin only where it cannot take the client's CPU
+        args.spin_us = DEFAULT_SPIN_US if spin_allowed() else 0.0
     if not (math.isfinite(args.spin_us) and 0 <= args.spin_us <= 1000):
         parser().error("--spin-us must be in [0, 1000] µs")
     if not (math.isfinite(args.sensor_filter) and args.sensor_filter >= 0):
@@ -148,7 +152,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.scene == "extraction":
         _seat_the_cube(cabinet)
     server = CabinetServer(cabinet, Codec(args.double), host=args.host, port=args.port,
-                           connect=args.connect, allowed_peers=args.allow, spin=args.spin_us * 1e-6)
+                           connect=args.connect, allowed_peers=args.allow,
+                           spin=args.spin_us * 1e-6)
     if args.connect is None and args.host not in ("127.0.0.1", "::1", "localhost"):
         log.warning("listening on %s: any peer that reaches this port can move the robot%s", args.host,
                     "" if args.allow else " (no --allow list given)")

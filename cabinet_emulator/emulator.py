@@ -85,6 +85,9 @@ class Emulator:
         host, port = self.address
         options.setdefault("double_precision", self.double_precision)
         client = LibIiwa.connect(host, port, **options)
+        # The server is a thread of this process: a client looking for its reply would hold the
+        # GIL it needs to answer (a poll 90-100 µs instead of 65-85).
+        client.reply_spin = 0.0
         self._clients.append(client)
         return client
 

@@ -119,6 +119,21 @@ class LibIiwa:
 
     # -- transport ------------------------------------------------------------------------------
 
+    @property
+    def reply_spin(self) -> float:
+        """How long [s] an exchange looks for its reply before it sleeps on the socket (default
+        libiiwa.link.REPLY_SPIN with two CPUs or more to run on, else 0); 0 turns it off, as for
+        a cabinet emulator in this very process. Always 0 without a socket."""
+        return getattr(self._link, "reply_spin", 0.0)
+
+    @reply_spin.setter
+    def reply_spin(self, seconds: float) -> None:
+        seconds = float(seconds)
+        if not (math.isfinite(seconds) and 0.0 <= seconds <= 0.01):
+            raise InvalidArgument(f"reply_spin must be in [0, 0.01] s, got {seconds!r}")
+        if hasattr(self._link, "reply_spin"):
+            self._link.reply_spin = seconds
+
     def _exchange(self, frame: np.ndarray) -> RobotState:
         with self._lock:
             start = time.perf_counter()

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import os
+import select
 import socket
 import threading
 import time
@@ -18,7 +20,7 @@ import numpy as np
 from .errors import LinkClosed, LinkError, LinkTimeout
 from .protocol import Codec
 
-__all__ = ["Link", "CallLink", "read_exactly", "PeerFilter", "listening_socket"]
+__all__ = ["Link", "CallLink", "read_exactly", "PeerFilter", "listening_socket", "spin_allowed"]
 
 log = logging.getLogger("libiiwa.link")
 
@@ -62,6 +64,28 @@ def read_exactly(sock: socket.socket, size: int, deadline: Optional[float] = Non
 
 
 _TIMEOUT_RESOLUTION = 1e-3   # s, of a socket's wait
+
+#: How long [s] an exchange looks for its reply before it sleeps on the socket (Link.reply_spin).
+#: A cabinet answers a poll in tens of µs; a process that sleeps that long on a machine whose idle
+#: CPUs sleep deeply (VMs that halt an idle vCPU) then waits as long again to be woken. Read when
+#: a link opens.
+REPLY_SPIN = 100e-6
+
+
+def spin_allowed() -> bool:
+    """Whether a process may spin while it waits for its peer: only with two CPUs or more to run
+    on, or the spin takes the one CPU from the peer that is to answer."""
+    try:
+        return len(os.sched_getaffinity(0)) > 1
+    except AttributeError:           # no affinity outside Linux
+        return (os.cpu_count() or 1) > 1
+
+
+def _await_readable(sock: socket.socket, spin: float) -> None:
+    """Look (select without a timeout) for bytes on ``sock`` for up to ``spin`` seconds."""
+    end = time.perf_counter() + spin
+    while not select.select((sock,), (), (), 0)[0] and time.perf_counter() < end:
+        pass
 
 
 def _read(sock: socket.socket, received: int, size: int, deadline: Optional[float], read, *arguments):
@@ -132,6 +156,9 @@ class Link:
         self._closed_reason: Optional[str] = None
         self._close_requested: Optional[str] = None   # set by close() before it wakes a waiting exchange
         self._reply_owed = False     # an interrupted exchange's reply may still be on its way
+        #: How long [s] an exchange looks for its reply before sleeping (REPLY_SPIN; 0 where
+        #: spinning is not allowed); a plain attribute, 0 turns it off.
+        self.reply_spin = REPLY_SPIN if spin_allowed() else 0.0
 
     # -- opening ------------------------------------------------------------------------------
 
@@ -207,6 +234,8 @@ class Link:
                 except OSError as error:
                     raise LinkClosed(f"sending failed: {error}") from error
                 deadline = None if limit is None else time.monotonic() + limit
+                if self.reply_spin:
+                    _await_readable(sock, self.reply_spin)
                 reply = read_exactly(sock, self.codec.state_size, deadline)
             except LinkError as error:
                 requested = self._close_requested

@@ -444,11 +444,13 @@ def test_after_a_reply_the_loop_looks_for_the_next_frame_before_it_sleeps(monkey
     waits, real_select = [], select_module.select
 
     def recording(readers, writers, errors, timeout=None):
-        waits.append(timeout)
+        if threading.current_thread().name == "cabinet-server":   # not the client's looks for its reply
+            waits.append(timeout)
         return real_select(readers, writers, errors, timeout)
-    monkeypatch.setattr(select_module, "select", recording)
     with Emulator(clock="manual") as emulator:
-        emulator.server.stop()
+        assert emulator.client(timeout=5.0).reply_spin == 0.0    # its server shares this process's GIL
+        emulator.server.stop()                  # (joins its thread: only the server below selects now)
+        monkeypatch.setattr(select_module, "select", recording)
         server = CabinetServer(emulator.cabinet, Codec(False), port=0, spin=spin)
         server.bind()
         server.start()

@@ -158,6 +158,59 @@ def test_a_bounded_link_sets_its_socket_timeout_once_not_per_exchange():
             assert client_end.gettimeout() == 5.0
 
 
+@pytest.mark.parametrize("spin", [0.0, 0.01])
+def test_an_exchange_looks_for_its_reply_before_it_sleeps_and_reads_it_exactly(monkeypatch, spin):
+    """With a reply spin the exchange looks (select without a timeout) for the reply before it
+    blocks on the socket; the reply (here 50 ms late, past any spin) is read whole either way."""
+    import libiiwa.link as link_module
+    codec, looks, real_select = Codec(), [], link_module.select.select
+
+    def recording(readers, writers, errors, timeout=None):
+        looks.append(timeout)
+        return real_select(readers, writers, errors, timeout)
+    monkeypatch.setattr(link_module.select, "select", recording)
+    with socket.create_server((HOST, 0)) as server:
+        client_end = socket.create_connection(server.getsockname())
+        peer, _ = server.accept()
+        with peer, client_end:
+            reply = np.arange(38, dtype=float)
+
+            def answer():
+                for delay in (0.0, 0.05):
+                    read_exactly(peer, codec.command_size)
+                    time.sleep(delay)
+                    peer.sendall(codec.encode_state(reply))
+            thread = threading.Thread(target=answer, daemon=True)
+            thread.start()
+            link = Link(client_end, codec, timeout=5.0)
+            link.reply_spin = spin
+            for _ in range(2):
+                assert np.array_equal(link.exchange(command_frame(Command.EMPTY)), codec.decode_state(codec.encode_state(reply)))
+            thread.join(5.0)
+    assert (len(looks) > 0) == (spin > 0) and all(timeout == 0 for timeout in looks)
+
+
+def test_a_process_on_one_cpu_does_not_spin_and_a_client_can_be_told():
+    """spin_allowed() says no for a process that may run on one CPU only (a spin would take it
+    from the peer that is to answer), in a subprocess pinned so; LibIiwa.reply_spin is checked."""
+    import os
+    import subprocess
+    import sys
+    if not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two CPUs and CPU affinity")
+    code = ("import os; from libiiwa.link import spin_allowed; a = spin_allowed(); "
+            "os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); print(a, spin_allowed())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert out.stdout.split() == ["True", "False"], out.stderr
+    client = LibIiwa(run_without_communication=True)
+    assert client.reply_spin == 0.0
+    client.reply_spin = 0.001           # no socket: nothing to spin on, accepted
+    for bad in (-1e-6, math.nan, 1.0):
+        with pytest.raises(ValueError, match="reply_spin"):
+            client.reply_spin = bad
+
+
 def test_timeout_counts_the_whole_reply_not_each_piece():
     """A peer trickling bytes slower than the deadline allows still times out."""
     a, b = socket.socketpair()
