@@ -338,9 +338,9 @@ class Arm:
         compiled call, with MuJoCo's step called from there (``native``); returns how many ran (0:
         none could, the caller ticks). Nothing a servo tick computes before its law depends on
         the physics: the servo's states come from its Ruckig plan and the posture IK of every
-        POSTURE_IK_TICKS-th tick from those states and the IK before it. So they are computed here
-        first, tick by tick as ``tick()`` would, and the loop (``_servo_ticks``) runs the laws, the
-        steps and the sensing. It leaves a tick to Python where it needs Python (a limit of the
+        POSTURE_IK_TICKS-th tick from those states and the IK before it. So they are computed
+        first, as ``tick()`` would, in compiled code too (``CartesianServo.sample_ahead``,
+        ``_servo_plan``), and the loop (``_servo_ticks``) runs the laws, the steps and the sensing. It leaves a tick to Python where it needs Python (a limit of the
         law exceeded, constraint rows other than contacts, a joint near its speed limit; an IK
         that fails ends the plan before its tick), and that tick is finished here as ``tick()``
         would; tests/test_compiled.py checks that both give the same runs to the last bit."""

@@ -82,9 +82,14 @@ def spin_allowed() -> bool:
 
 
 def _await_readable(sock: socket.socket, spin: float) -> None:
-    """Look (select without a timeout) for bytes on ``sock`` for up to ``spin`` seconds."""
+    """Look (select without a timeout) for bytes on ``sock`` for up to ``spin`` seconds. A socket
+    select cannot watch (a descriptor beyond FD_SETSIZE, or closed meanwhile) is left to the read,
+    which says what is wrong."""
     end = time.perf_counter() + spin
-    while not select.select((sock,), (), (), 0)[0] and time.perf_counter() < end:
+    try:
+        while not select.select((sock,), (), (), 0)[0] and time.perf_counter() < end:
+            pass
+    except (OSError, ValueError):
         pass
 
 

@@ -370,9 +370,9 @@ def test_cartesian_servo_samples_ahead_what_it_would_step_to_the_bit():
     for step in range(150):
         position = servo.reference.position + rng.uniform(-0.02, 0.02, 3)
         servo.set_target(position, abc_to_matrix(rng.uniform(-0.3, 0.3, 3)) if step % 3 else servo.reference.rotation)
-        compiled += servo._profiles is not None
         count = int(rng.integers(2, 100))
         n = servo.sample_ahead(DT, count, out)
+        compiled += isinstance(servo._profiles, tuple)     # read, and sampled in compiled code
         before, rows = (servo._t, servo._state), []
         while len(rows) < count and not servo.at_goal:
             x, xd = servo.advance(DT)

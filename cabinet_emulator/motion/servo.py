@@ -82,7 +82,7 @@ class CartesianServo:
                        [0.0] * 6, [0.0] * 6)
         self.reference = self.reference_at(*self._state[:2])
         self._trajectory = None
-        self._profiles = None   # the plan's Ruckig profiles as arrays, for _sample_ahead
+        self._profiles = None   # the plan's Ruckig profiles as arrays (_profile_arrays), read when first sampled ahead
         self._duration = 0.0
         self._t = 0.0
 
@@ -100,7 +100,7 @@ class CartesianServo:
         inp.minimum_duration = self.minimum_duration
         self._trajectory = _calculate(inp, 6)
         self._duration, self._t, self._target = float(self._trajectory.duration), 0.0, target
-        self._profiles = _profile_arrays(self._trajectory, self._duration)
+        self._profiles = _UNREAD      # a servo ticked one at a time (the daemon's) never reads them
 
     def _nearest_rotation_vector(self, rotation: np.ndarray) -> np.ndarray:
         # Plain floats: norms of 3-vectors in numpy cost a microsecond each, and a servo is
@@ -151,6 +151,8 @@ class CartesianServo:
         trajectory, duration, t = self._trajectory, self._duration, self._t
         if trajectory is None:
             return 0
+        if self._profiles is _UNREAD:
+            self._profiles = _profile_arrays(trajectory, duration)
         if self._profiles is not None:
             return _sample_ahead(*self._profiles, t, dt, duration, self._target, count, out)
         at_time, end, rows = trajectory.at_time, self._target.tolist() + [0.0] * 6, []
@@ -186,6 +188,9 @@ class CartesianServo:
     @property
     def at_goal(self) -> bool:
         return self._trajectory is None or self._t >= self._duration
+
+
+_UNREAD = object()
 
 
 def _profile_arrays(trajectory, duration: float):
