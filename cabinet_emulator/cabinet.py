@@ -17,7 +17,7 @@ import numpy as np
 
 from libiiwa.protocol import (
     STATE_LENGTH, Command, CommunicationMode, ControlInterface, ControlMode, Error, ExecutionType,
-    MotionType, StateIndex, snap_to_limits,
+    MotionType, StateIndex, command_frame, snap_to_limits,
 )
 from libiiwa.transforms import abc_to_matrix, matrix_to_abc
 
@@ -129,6 +129,36 @@ class Cabinet:
             self.arm.place(q)
             self._measured_key = None      # time restarts: the cached state of t = 0 is stale
             self.new_session()
+
+    def warm_up(self, ticks: int = 3) -> None:
+        """Run each kind of motion (PTP, LIN, joint and Cartesian servo) under each control mode
+        for a few ticks, then put the arm back where it stood (``place_arm``: time 0, a fresh
+        session). The first tick of a kind loads its compiled code from numba's cache (5-25 ms)
+        and a first Cartesian motion its planning code: a daemon pays that before it serves, not
+        in a client's first servo cycle (the 1 kHz stream's first cycles were 26 ms late).
+        Not while a clock runs or a peer is served."""
+        home = self.world.q.copy()
+        frame, c = command_frame, Command
+        with self.lock:
+            tcp = self.handle(frame(c.EMPTY))[StateIndex.CARTESIAN_POSITION.start:StateIndex.CARTESIAN_ORIENTATION.stop]
+            for interface in (ControlInterface.STANDARD, ControlInterface.SERVO):
+                for mode in (ControlMode.POSITION, ControlMode.JOINT_IMPEDANCE, ControlMode.CARTESIAN_IMPEDANCE,
+                             ControlMode.CARTESIAN_SINE_IMPEDANCE):
+                    self.handle(frame(c.SET_CONTROL_INTERFACE, interface))
+                    self.handle(frame(c.SET_CONTROL_MODE, mode))
+                    for step in (1, 2):
+                        self.handle(frame(c.SET_MOTION_TYPE, MotionType.PTP))
+                        self.handle(frame(c.JOINT_POSITION, *(home + 0.002 * step)))
+                        self._warm_ticks(ticks)
+                        self.handle(frame(c.SET_MOTION_TYPE, MotionType.LIN))
+                        self.handle(frame(c.CARTESIAN_POSE, tcp[0] + step, *tcp[1:]))
+                        self._warm_ticks(ticks)
+        self.place_arm(home)
+
+    def _warm_ticks(self, count: int) -> None:
+        for _ in range(count):
+            self.arm.tick()
+        self.arm.run_ticks(count)     # the compiled loops, where the motion allows them
 
     def peer_lost(self) -> None:
         """The peer vanished: stop the arm, as the real application ends (and brakes) then; a

@@ -151,6 +151,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         parser().error(f"scene {args.scene!r}: {error}")
     if args.scene == "extraction":
         _seat_the_cube(cabinet)
+    cabinet.warm_up()      # the compiled code of every motion loaded now, not in a client's first cycles
     server = CabinetServer(cabinet, Codec(args.double), host=args.host, port=args.port,
                            connect=args.connect, allowed_peers=args.allow,
                            spin=args.spin_us * 1e-6)

@@ -680,3 +680,31 @@ def test_a_client_leaving_mid_motion_stops_the_arm_and_the_next_gets_a_fresh_ses
     assert second.command_joint_position(home(emulator))
     settle(emulator, second)
     assert np.abs(second.state().joint_position - home(emulator)).max() < JOINT_TOL
+
+
+@pytest.mark.parametrize("scene", ["table", "slot"])
+def test_a_warmed_up_cabinet_runs_as_a_fresh_one_to_the_last_digit(scene):
+    """The daemon warms its cabinet up before it serves (every kind of motion for a few ticks, so
+    that their compiled code is loaded then): afterwards the cabinet is a fresh one, the same
+    state frame, settings and time, and a run from there is a fresh cabinet's to the last digit."""
+    from cabinet_emulator.cabinet import Cabinet
+    from libiiwa.protocol import Command, ControlMode, command_frame
+
+    def run(cabinet):
+        frames = [cabinet.handle(command_frame(Command.EMPTY))]
+        q = cabinet.world.q.copy()
+        for frame in (command_frame(Command.SET_CONTROL_MODE, ControlMode.JOINT_IMPEDANCE),
+                      command_frame(Command.JOINT_POSITION, *(q + 0.05)),
+                      command_frame(Command.SET_CONTROL_INTERFACE, ControlInterface.SERVO),
+                      command_frame(Command.JOINT_POSITION, *(q - 0.02))):
+            frames.append(cabinet.handle(frame))
+            cabinet.advance(0.2)
+        frames.append(cabinet.handle(command_frame(Command.EMPTY)))
+        return np.array(frames)
+
+    fresh, warmed = Cabinet(clock="manual", scene=scene), Cabinet(clock="manual", scene=scene)
+    before = warmed.handle(command_frame(Command.EMPTY))
+    warmed.warm_up()
+    assert np.array_equal(warmed.handle(command_frame(Command.EMPTY)), before)
+    assert warmed.world.time == 0.0 and repr(warmed.settings) == repr(fresh.settings)
+    assert np.array_equal(run(warmed), run(fresh))
