@@ -84,6 +84,7 @@ class Cabinet:
         self._owed: Optional[float] = None   # a synchronous motion's reply waits: its time limit [s]
         self._measured = np.zeros(STATE_LENGTH)
         self._measured_key = None
+        self._limits = [None, None, None, None]    # (settings key, JointLimits), then the Cartesian ones
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -449,13 +450,21 @@ class Cabinet:
     # -- motions --------------------------------------------------------------------------------
 
     def _joint_limits(self) -> JointLimits:
+        # Made again only when the settings they come from change: checking them took two thirds
+        # of a joint servo command (150 of 230 µs), which a servo stream sends a thousand times a second.
         s = self.settings
-        return JointLimits.from_model(self.model, s.joint_velocity_rel, s.joint_acceleration_rel, s.joint_jerk_rel)
+        key = (s.joint_velocity_rel, s.joint_acceleration_rel, s.joint_jerk_rel)
+        if self._limits[0] != key:
+            self._limits[0:2] = key, JointLimits.from_model(self.model, *key)
+        return self._limits[1]
 
     def _cartesian_limits(self) -> CartesianLimits:
         s = self.settings
-        return CartesianLimits(s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
-                               (s.cartesian_jerk or 10.0 * s.cartesian_acceleration) / 1000.0)
+        key = (s.cartesian_velocity, s.cartesian_acceleration, s.cartesian_jerk)
+        if self._limits[2] != key:
+            self._limits[2:4] = key, CartesianLimits(s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
+                                                     (s.cartesian_jerk or 10.0 * s.cartesian_acceleration) / 1000.0)
+        return self._limits[3]
 
     def _servo(self) -> bool:
         servo = self.settings.control_interface == ControlInterface.SERVO

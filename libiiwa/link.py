@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import math
 import os
 import select
 import socket
@@ -65,10 +66,12 @@ def read_exactly(sock: socket.socket, size: int, deadline: Optional[float] = Non
 
 _TIMEOUT_RESOLUTION = 1e-3   # s, of a socket's wait
 
-#: How long [s] an exchange looks for its reply before it sleeps on the socket (Link.reply_spin).
-#: A cabinet answers a poll in tens of µs; a process that sleeps that long on a machine whose idle
-#: CPUs sleep deeply (VMs that halt an idle vCPU) then waits as long again to be woken. Read when
-#: a link opens.
+#: How long [s] an exchange looks for its reply before it sleeps on the socket (Link.reply_spin),
+#: when it follows the last reply within as long. A cabinet answers a poll in tens of µs; a process
+#: that sleeps that long on a machine whose idle CPUs sleep deeply (VMs that halt an idle vCPU)
+#: then waits as long again to be woken. But the daemon, too, looks for the next command only
+#: that long after a reply: after a longer pause it sleeps, and a client looking for the reply
+#: would only hold the CPU the daemon wakes on (a 1 kHz poll: 130 → 320 µs). Read when a link opens.
 REPLY_SPIN = 100e-6
 
 
@@ -161,9 +164,11 @@ class Link:
         self._closed_reason: Optional[str] = None
         self._close_requested: Optional[str] = None   # set by close() before it wakes a waiting exchange
         self._reply_owed = False     # an interrupted exchange's reply may still be on its way
-        #: How long [s] an exchange looks for its reply before sleeping (REPLY_SPIN; 0 where
-        #: spinning is not allowed); a plain attribute, 0 turns it off.
+        #: How long [s] an exchange looks for its reply before sleeping, when it follows the last
+        #: reply within as long (REPLY_SPIN; 0 where spinning is not allowed); a plain attribute,
+        #: 0 turns it off.
         self.reply_spin = REPLY_SPIN if spin_allowed() else 0.0
+        self._replied = -math.inf       # when the last reply came (time.perf_counter())
 
     # -- opening ------------------------------------------------------------------------------
 
@@ -239,9 +244,11 @@ class Link:
                 except OSError as error:
                     raise LinkClosed(f"sending failed: {error}") from error
                 deadline = None if limit is None else time.monotonic() + limit
-                if self.reply_spin:
-                    _await_readable(sock, self.reply_spin)
+                spin = self.reply_spin
+                if spin and time.perf_counter() - self._replied < spin:   # the peer is awake
+                    _await_readable(sock, spin)
                 reply = read_exactly(sock, self.codec.state_size, deadline)
+                self._replied = time.perf_counter()
             except LinkError as error:
                 requested = self._close_requested
                 if requested is not None:  # woken by close(): say so, not "the peer closed"

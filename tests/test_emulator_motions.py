@@ -708,3 +708,38 @@ def test_a_warmed_up_cabinet_runs_as_a_fresh_one_to_the_last_digit(scene):
     assert np.array_equal(warmed.handle(command_frame(Command.EMPTY)), before)
     assert warmed.world.time == 0.0 and repr(warmed.settings) == repr(fresh.settings)
     assert np.array_equal(run(warmed), run(fresh))
+
+
+def test_the_motion_limits_follow_their_settings_each_time_they_change():
+    """The cabinet keeps the joint and Cartesian limits it last made and makes them again only
+    when their settings change: a PTP (and a LIN) after each change takes the time its limits give."""
+    from cabinet_emulator.cabinet import Cabinet
+    from libiiwa.protocol import Command, command_frame
+
+    cabinet = Cabinet(clock="manual")
+    home = cabinet.world.q.copy()
+
+    def ptp(q):
+        cabinet.handle(command_frame(Command.JOINT_POSITION, *q))
+        duration = cabinet.arm.motion_duration
+        cabinet.advance(duration + 0.5)
+        return duration
+
+    def lin(dx):
+        p = cabinet.handle(command_frame(Command.EMPTY))[22:28]
+        cabinet.handle(command_frame(Command.SET_MOTION_TYPE, MotionType.LIN))
+        cabinet.handle(command_frame(Command.CARTESIAN_POSE, p[0] + dx, *p[1:]))
+        duration = cabinet.arm.motion_duration
+        cabinet.advance(duration + 0.5)
+        cabinet.handle(command_frame(Command.SET_MOTION_TYPE, MotionType.PTP))
+        return duration
+
+    full = ptp(home + 0.3)
+    cabinet.handle(command_frame(Command.SET_DESIRED_JOINT_VELOCITY_REL, 0.25))
+    slow = ptp(home)
+    cabinet.handle(command_frame(Command.SET_DESIRED_JOINT_VELOCITY_REL, 1.0))
+    assert slow > 1.5 * full and ptp(home + 0.3) == pytest.approx(full, rel=1e-6)   # (from where the last one settled)
+    fast_lin = lin(50.0)
+    cabinet.handle(command_frame(Command.SET_DESIRED_CARTESIAN_VELOCITY, 20.0))
+    slow_lin = lin(-50.0)
+    assert slow_lin > 2.0 * fast_lin and slow_lin > 50.0 / 20.0

@@ -159,9 +159,11 @@ def test_a_bounded_link_sets_its_socket_timeout_once_not_per_exchange():
 
 
 @pytest.mark.parametrize("spin", [0.0, 0.01])
-def test_an_exchange_looks_for_its_reply_before_it_sleeps_and_reads_it_exactly(monkeypatch, spin):
-    """With a reply spin the exchange looks (select without a timeout) for the reply before it
-    blocks on the socket; the reply (here 50 ms late, past any spin) is read whole either way."""
+def test_an_exchange_looks_for_its_reply_only_right_after_the_last_and_reads_it_exactly(monkeypatch, spin):
+    """With a reply spin an exchange that follows the last reply within the spin looks (select
+    without a timeout) for its reply before it blocks on the socket; the first exchange, and one
+    after a longer pause (the daemon asleep again), do not. The reply (the second one 50 ms late,
+    past the spin) is read whole either way."""
     import libiiwa.link as link_module
     codec, looks, real_select = Codec(), [], link_module.select.select
 
@@ -176,7 +178,7 @@ def test_an_exchange_looks_for_its_reply_before_it_sleeps_and_reads_it_exactly(m
             reply = np.arange(38, dtype=float)
 
             def answer():
-                for delay in (0.0, 0.05):
+                for delay in (0.0, 0.05, 0.0):
                     read_exactly(peer, codec.command_size)
                     time.sleep(delay)
                     peer.sendall(codec.encode_state(reply))
@@ -184,10 +186,16 @@ def test_an_exchange_looks_for_its_reply_before_it_sleeps_and_reads_it_exactly(m
             thread.start()
             link = Link(client_end, codec, timeout=5.0)
             link.reply_spin = spin
-            for _ in range(2):
-                assert np.array_equal(link.exchange(command_frame(Command.EMPTY)), codec.decode_state(codec.encode_state(reply)))
+            looked = []
+            for pause in (0.0, 0.0, 0.1):        # the first exchange, one right after, one after a pause
+                time.sleep(pause)
+                before = len(looks)
+                assert np.array_equal(link.exchange(command_frame(Command.EMPTY)),
+                                      codec.decode_state(codec.encode_state(reply)))
+                looked.append(len(looks) > before)
             thread.join(5.0)
-    assert (len(looks) > 0) == (spin > 0) and all(timeout == 0 for timeout in looks)
+    assert looked == ([False, True, False] if spin else [False, False, False])
+    assert all(timeout == 0 for timeout in looks)
 
 
 def test_a_process_on_one_cpu_does_not_spin_and_a_client_can_be_told():
