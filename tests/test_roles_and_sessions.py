@@ -441,26 +441,26 @@ def test_after_a_reply_the_loop_looks_for_the_next_frame_before_it_sleeps(monkey
     from cabinet_emulator.server import CabinetServer
     from libiiwa.protocol import Codec
 
-    waits, real_select = [], select_module.select
+    waits, real_select, served = [], select_module.select, {}
 
     def recording(readers, writers, errors, timeout=None):
         if threading.current_thread().name == "cabinet-server":   # not the client's looks for its reply
-            waits.append(timeout)
+            waits.append((timeout, served["server"].frames))       # and how many frames it had answered
         return real_select(readers, writers, errors, timeout)
     with Emulator(clock="manual") as emulator:
         assert emulator.client(timeout=5.0).reply_spin == 0.0    # its server shares this process's GIL
         emulator.server.stop()                  # (joins its thread: only the server below selects now)
         monkeypatch.setattr(select_module, "select", recording)
-        server = CabinetServer(emulator.cabinet, Codec(False), port=0, spin=spin)
+        server = served["server"] = CabinetServer(emulator.cabinet, Codec(False), port=0, spin=spin)
         server.bind()
         server.start()
         try:
             with LibIiwa.connect(*server.address, timeout=5.0) as iiwa:
-                before = len(waits)
                 state = iiwa.state()
                 assert state.is_ready_to_move and state.joint_position.shape == (7,)
-                assert wait_until(lambda: len(waits) > before and waits[-1] is None, 5.0)
-                after = waits[before:]
+                # the waits after the answer, until the loop sleeps again
+                assert wait_until(lambda: any(t is None and frames == 1 for t, frames in waits), 5.0)
+                after = [t for t, frames in waits if frames == 1]
         finally:
             server.stop()
     looks = [w for w in after if w == 0.0]

@@ -158,11 +158,11 @@ def test_a_bounded_link_sets_its_socket_timeout_once_not_per_exchange():
             assert client_end.gettimeout() == 5.0
 
 
-@pytest.mark.parametrize("spin", [0.0, 0.01])
+@pytest.mark.parametrize("spin", [0.0, 0.05])
 def test_an_exchange_looks_for_its_reply_only_right_after_the_last_and_reads_it_exactly(monkeypatch, spin):
     """With a reply spin an exchange that follows the last reply within the spin looks (select
     without a timeout) for its reply before it blocks on the socket; the first exchange, and one
-    after a longer pause (the daemon asleep again), do not. The reply (the second one 50 ms late,
+    after a longer pause (the daemon asleep again), do not. The reply (the second one 200 ms late,
     past the spin) is read whole either way."""
     import libiiwa.link as link_module
     codec, looks, real_select = Codec(), [], link_module.select.select
@@ -178,7 +178,7 @@ def test_an_exchange_looks_for_its_reply_only_right_after_the_last_and_reads_it_
             reply = np.arange(38, dtype=float)
 
             def answer():
-                for delay in (0.0, 0.05, 0.0):
+                for delay in (0.0, 0.2, 0.0):
                     read_exactly(peer, codec.command_size)
                     time.sleep(delay)
                     peer.sendall(codec.encode_state(reply))
@@ -187,7 +187,7 @@ def test_an_exchange_looks_for_its_reply_only_right_after_the_last_and_reads_it_
             link = Link(client_end, codec, timeout=5.0)
             link.reply_spin = spin
             looked = []
-            for pause in (0.0, 0.0, 0.1):        # the first exchange, one right after, one after a pause
+            for pause in (0.0, 0.0, 0.3):        # the first exchange, one right after, one after a pause
                 time.sleep(pause)
                 before = len(looks)
                 assert np.array_equal(link.exchange(command_frame(Command.EMPTY)),
