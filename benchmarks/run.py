@@ -34,7 +34,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from libiiwa import ControlInterface, LibIiwa  # noqa: E402
-from libiiwa.link import REPLY_SPIN, read_exactly  # noqa: E402
+from libiiwa.link import read_exactly  # noqa: E402
 
 
 def percentiles(samples):
@@ -91,24 +91,18 @@ class EchoFloor:
 
 
 def placements():
-    """Where the poll benchmark puts its processes: (name, this process's CPU, the peers' CPU,
-    whether both ends are told to spin), None for "wherever the scheduler puts them".
+    """Where the poll benchmark puts its processes: (name, this process's CPU, the peers' CPU),
+    None for "wherever the scheduler puts them".
 
     The default placement pins nothing: what a user running a client and the daemon gets. Pinned,
     the benchmark's process is on one CPU and the daemon and the echo together on another (or all
     on one CPU): placement decides the floor (waking a process on the other vCPU of this VM costs
     ~25 µs each way, as the guest halts idle vCPUs at once; on the same one it costs a context
-    switch), and pinned, poll and floor are sure to share one.
-
-    A process pinned to one CPU does not spin for its peer by default (libiiwa.link.spin_allowed:
-    it cannot tell that its peer runs elsewhere), so the separate cores are measured twice: as
-    they are, and with both ends told to spin (``--spin-us``, ``LibIiwa.reply_spin``), as someone
-    who pins a daemon to a core of its own would set them."""
+    switch), and pinned, poll and floor are sure to share one."""
     cpus = sorted(os.sched_getaffinity(0))
-    one = [("one core", cpus[0], cpus[0], False)]
-    separate = [("separate cores", cpus[0], cpus[1], False),
-                ("separate cores, told to spin", cpus[0], cpus[1], True)] if len(cpus) > 1 else []
-    return [("default placement", None, None, False)] + separate + one
+    one = [("one core", cpus[0], cpus[0])]
+    return [("default placement", None, None)] + \
+        ([("separate cores", cpus[0], cpus[1])] if len(cpus) > 1 else []) + one
 
 
 def raw_round_trips(sock: socket.socket, count: int, command_size: int = 32, state_size: int = 152) -> list:
@@ -122,7 +116,7 @@ def raw_round_trips(sock: socket.socket, count: int, command_size: int = 32, sta
     return times
 
 
-def bench_poll(count: int, client_cpu=None, peer_cpu=None, block: int = 500, spin: bool = False):
+def bench_poll(count: int, client_cpu=None, peer_cpu=None, block: int = 500):
     """Polls and floor round trips in alternating blocks, so both see the same machine (a shared
     VM's speed drifts by tens of percent within a minute). A CPU of None pins nothing.
 
@@ -137,13 +131,10 @@ def bench_poll(count: int, client_cpu=None, peer_cpu=None, block: int = 500, spi
     times, raw_times, floor_times, polling = [], [], [], 0.0
     warm = 50
     try:
-        told = ("--spin-us", f"{1e6 * REPLY_SPIN:g}") if spin else ()
-        with daemon("--clock", "realtime", *told, cpus=peers) as (_, host, port, _ready):
+        with daemon("--clock", "realtime", cpus=peers) as (_, host, port, _ready):
             floor.round_trips(200)
             while len(times) < count:
                 with LibIiwa.connect(host, port, timeout=5) as iiwa:
-                    if spin:
-                        iiwa.reply_spin = REPLY_SPIN
                     for _ in range(warm):
                         iiwa.state()
                     begin = time.perf_counter()
@@ -267,8 +258,8 @@ def main() -> None:
     parts = args.only or PARTS
     polls = 3000 if args.quick else 20000
     rows = []
-    for place, client_cpu, peer_cpu, spin in (placements() if "poll" in parts else ()):
-        poll, rate, floor, bare = bench_poll(polls, client_cpu, peer_cpu, spin=spin)
+    for place, client_cpu, peer_cpu in (placements() if "poll" in parts else ()):
+        poll, rate, floor, bare = bench_poll(polls, client_cpu, peer_cpu)
         # The targets are for a client and a daemon as a user runs them (default placement) and
         # for the daemon on a core of its own; all on one core the client, the daemon and the
         # echo take turns on one vCPU (reported, not a target).

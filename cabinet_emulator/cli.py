@@ -21,8 +21,8 @@ from .world import SCENES
 
 log = logging.getLogger("cabinet_emulator")
 
-#: The daemon's spin after each reply [µs] (CabinetServer.spin) where it may spin (two CPUs or more
-#: to run on: libiiwa.link.spin_allowed): long enough for a client's next poll (a LibIiwa client
+#: The daemon's spin after each reply [µs] (CabinetServer.spin) on a machine with two CPUs or more
+#: (libiiwa.link.spin_allowed): long enough for a client's next poll (a LibIiwa client
 #: sends it ~20 µs after the reply); a 1 kHz servo stream pays 10 % of a core for it.
 DEFAULT_SPIN_US = 100.0
 
@@ -102,7 +102,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--spin-us", type=float, default=None, metavar="MICROSECONDS",
                    help="after each reply, look for the next command this long before sleeping: a client "
                         f"that exchanges back to back finds the daemon awake (default {DEFAULT_SPIN_US:g} with "
-                        "two CPUs or more to run on, else 0: sleep at once)")
+                        "a machine with two CPUs or more, else 0: sleep at once)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
 

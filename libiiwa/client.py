@@ -122,7 +122,8 @@ class LibIiwa:
     @property
     def reply_spin(self) -> float:
         """How long [s] an exchange looks for its reply before it sleeps on the socket (default
-        libiiwa.link.REPLY_SPIN with two CPUs or more to run on, else 0); 0 turns it off, as for
+        libiiwa.link.REPLY_SPIN on a machine with two CPUs or more, else 0; it stops looking for a while
+        when its looks keep finding nothing: libiiwa.link.Looking); 0 turns it off, as for
         a cabinet emulator in this very process. Always 0 without a socket."""
         return getattr(self._link, "reply_spin", 0.0)
 

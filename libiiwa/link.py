@@ -21,7 +21,7 @@ import numpy as np
 from .errors import LinkClosed, LinkError, LinkTimeout
 from .protocol import Codec
 
-__all__ = ["Link", "CallLink", "read_exactly", "PeerFilter", "listening_socket", "spin_allowed"]
+__all__ = ["Link", "CallLink", "Looking", "read_exactly", "PeerFilter", "listening_socket", "spin_allowed"]
 
 log = logging.getLogger("libiiwa.link")
 
@@ -76,24 +76,53 @@ REPLY_SPIN = 100e-6
 
 
 def spin_allowed() -> bool:
-    """Whether a process may spin while it waits for its peer: only with two CPUs or more to run
-    on, or the spin takes the one CPU from the peer that is to answer."""
-    try:
-        return len(os.sched_getaffinity(0)) > 1
-    except AttributeError:           # no affinity outside Linux
-        return (os.cpu_count() or 1) > 1
+    """Whether a process may spin while it waits for its peer at all: with one CPU in the machine
+    the spin would take it from the peer that is to answer. (With more, ``Looking`` learns
+    whether looking pays: it does not where the peer shares this process's one CPU.)"""
+    return (os.cpu_count() or 1) > 1
 
 
-def _await_readable(sock: socket.socket, spin: float) -> None:
-    """Look (select without a timeout) for bytes on ``sock`` for up to ``spin`` seconds. A socket
-    select cannot watch (a descriptor beyond FD_SETSIZE, or closed meanwhile) is left to the read,
-    which says what is wrong."""
+class Looking:
+    """Whether to look for the peer's next frame before sleeping, learnt from the looks so far.
+    Looking pays when the frame comes while one looks (the peer runs on another CPU and answers
+    quickly); when it keeps not coming (the peer needs this very CPU to answer, or pauses between
+    frames) it only burns the CPU: after MISSES looks in a row that found nothing, it rests for a
+    number of frames that doubles each time (up to MAX_REST), then tries again; one that found
+    its frame starts afresh."""
+
+    MISSES, FIRST_REST, MAX_REST = 4, 16, 4096
+
+    def __init__(self) -> None:
+        self._misses, self._rest, self._next_rest = 0, 0, self.FIRST_REST
+
+    def wanted(self) -> bool:
+        if self._rest:
+            self._rest -= 1
+            return False
+        return True
+
+    def found(self, hit: bool) -> None:
+        if hit:
+            self._misses, self._next_rest = 0, self.FIRST_REST
+            return
+        self._misses += 1
+        if self._misses >= self.MISSES:
+            self._misses, self._rest = 0, self._next_rest
+            self._next_rest = min(2 * self._next_rest, self.MAX_REST)
+
+
+def _await_readable(sock: socket.socket, spin: float) -> bool:
+    """Look (select without a timeout) for bytes on ``sock`` for up to ``spin`` seconds: whether
+    they came. A socket select cannot watch (a descriptor beyond FD_SETSIZE, or closed meanwhile)
+    is left to the read, which says what is wrong."""
     end = time.perf_counter() + spin
     try:
-        while not select.select((sock,), (), (), 0)[0] and time.perf_counter() < end:
-            pass
+        while not select.select((sock,), (), (), 0)[0]:
+            if time.perf_counter() >= end:
+                return False
+        return True
     except (OSError, ValueError):
-        pass
+        return False
 
 
 def _read(sock: socket.socket, received: int, size: int, deadline: Optional[float], read, *arguments):
@@ -169,6 +198,7 @@ class Link:
         #: 0 turns it off.
         self.reply_spin = REPLY_SPIN if spin_allowed() else 0.0
         self._replied = -math.inf       # when the last reply came (time.perf_counter())
+        self._looking = Looking()
 
     # -- opening ------------------------------------------------------------------------------
 
@@ -245,8 +275,8 @@ class Link:
                     raise LinkClosed(f"sending failed: {error}") from error
                 deadline = None if limit is None else time.monotonic() + limit
                 spin = self.reply_spin
-                if spin and time.perf_counter() - self._replied < spin:   # the peer is awake
-                    _await_readable(sock, spin)
+                if spin and time.perf_counter() - self._replied < spin and self._looking.wanted():
+                    self._looking.found(_await_readable(sock, spin))   # the peer is awake: look
                 reply = read_exactly(sock, self.codec.state_size, deadline)
                 self._replied = time.perf_counter()
             except LinkError as error:

@@ -51,9 +51,8 @@ def test_poll_placements_pin_to_cpus_this_process_may_use():
     run = _run_module()
     allowed = os.sched_getaffinity(0)
     places = run.placements()
-    assert places[0] == ("default placement", None, None, False)      # what a user gets: nothing pinned
-    assert places[-1][0] == "one core" and places[-1][1] == places[-1][2] and not places[-1][3]
-    for _name, client_cpu, peer_cpu, spin in places[1:]:
+    assert places[0] == ("default placement", None, None)      # what a user gets: nothing pinned
+    assert places[-1][0] == "one core" and places[-1][1] == places[-1][2]
+    for _name, client_cpu, peer_cpu in places[1:]:
         assert {client_cpu, peer_cpu} <= allowed
-        assert not spin or client_cpu != peer_cpu     # told to spin only where the peer has its own CPU
-    assert len(places) == (4 if len(allowed) > 1 else 2)
+    assert len(places) == (3 if len(allowed) > 1 else 2)

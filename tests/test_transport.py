@@ -198,22 +198,75 @@ def test_an_exchange_looks_for_its_reply_only_right_after_the_last_and_reads_it_
     assert all(timeout == 0 for timeout in looks)
 
 
-def test_a_process_on_one_cpu_does_not_spin_and_a_client_can_be_told():
-    """spin_allowed() says no for a process that may run on one CPU only (a spin would take it
-    from the peer that is to answer), in a subprocess pinned so; LibIiwa.reply_spin is checked."""
-    import os
-    import subprocess
-    import sys
-    if not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2:
-        pytest.skip("needs two CPUs and CPU affinity")
-    code = ("import os; from libiiwa.link import spin_allowed; a = spin_allowed(); "
-            "os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); print(a, spin_allowed())")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    assert out.stdout.split() == ["True", "False"], out.stderr
+def test_looking_rests_after_looks_in_vain_longer_each_time_and_starts_afresh_after_a_find():
+    """Looking (the client's rule): MISSES looks in a row that find nothing make it rest for
+    FIRST_REST frames, the next time twice as long, up to MAX_REST; a look that finds starts afresh."""
+    from itertools import groupby
+    from libiiwa.link import Looking
+
+    def pattern(looking, frames, finds=False):
+        looked = []
+        for _ in range(frames):
+            wanted = looking.wanted()
+            looked.append(wanted)
+            if wanted:
+                looking.found(finds)
+        return [(k, len(list(g))) for k, g in groupby(looked)]
+
+    looking = Looking()
+    runs = pattern(looking, 40_000)              # a peer that never answers while one looks
+    assert all(n == Looking.MISSES for k, n in runs if k)
+    rests = [n for k, n in runs if not k][:-1]   # (the last rest is cut off)
+    doubling = [min(Looking.FIRST_REST * 2 ** i, Looking.MAX_REST) for i in range(len(rests))]
+    assert rests == doubling and rests[-1] == Looking.MAX_REST
+    assert pattern(Looking(), 1000, finds=True) == [(True, 1000)]   # looks that find never rest
+    looking = Looking()                          # two rests (16, 32 frames), then a look that finds
+    pattern(looking, 2 * Looking.MISSES + 3 * Looking.FIRST_REST)
+    assert looking.wanted()
+    looking.found(True)
+    assert pattern(looking, Looking.MISSES + Looking.FIRST_REST + 1)[:2] == \
+        [(True, Looking.MISSES), (False, Looking.FIRST_REST)]   # the first rest again, not 64
+
+
+def test_a_client_whose_looks_find_nothing_stops_looking_for_a_while():
+    """A peer that answers only after the client's look has ended (as one sharing the client's
+    one CPU does): after Looking.MISSES such exchanges the link stops looking for a while, and the
+    replies are read whole throughout. LibIiwa.reply_spin is bounded."""
+    import libiiwa.link as link_module
+    codec = Codec()
+    with socket.create_server((HOST, 0)) as server:
+        client_end = socket.create_connection(server.getsockname())
+        peer, _ = server.accept()
+        with peer, client_end:
+            exchanges = link_module.Looking.MISSES + 6
+
+            def answer():
+                for _ in range(exchanges):
+                    read_exactly(peer, codec.command_size)
+                    time.sleep(0.03)             # past the client's 20 ms look
+                    peer.sendall(codec.encode_state(np.zeros(38)))
+            thread = threading.Thread(target=answer, daemon=True)
+            thread.start()
+            link = Link(client_end, codec, timeout=5.0)
+            link.reply_spin = 0.1                # the window in which an exchange follows the last reply
+            looks = []
+            real = link_module._await_readable
+
+            def counted(sock, spin):
+                looks.append(spin)
+                return real(sock, 0.02)
+            link_module._await_readable, saved = counted, real
+            try:
+                for _ in range(exchanges):
+                    assert link.exchange(command_frame(Command.EMPTY)).shape == (38,)
+            finally:
+                link_module._await_readable = saved
+            thread.join(5.0)
+    # the first exchange follows no reply; then MISSES looks in vain, then a rest
+    assert len(looks) == link_module.Looking.MISSES
     client = LibIiwa(run_without_communication=True)
     assert client.reply_spin == 0.0
-    client.reply_spin = 0.001           # no socket: nothing to spin on, accepted
+    client.reply_spin = 0.001           # no socket: nothing to look on, accepted
     for bad in (-1e-6, math.nan, 1.0):
         with pytest.raises(ValueError, match="reply_spin"):
             client.reply_spin = bad
