@@ -99,9 +99,17 @@ def _count(name: str, seconds: int, folder: str) -> int:
         ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
          "--run", name, str(seconds)], capture_output=True, text=True, cwd=ROOT, env=_ENVIRONMENT)
     match = re.search(r"Collected : (\d+)", result.stderr)
+    illegal = re.search(r"Illegal opcode at address \S+\s+==\d+==\s+at \S+: (\S+) \(in (\S+)\)", result.stderr)
+    if illegal:     # valgrind 3.19 (Debian bookworm) does not know an instruction mujoco 4.2's build uses
+        sys.exit(f"{_valgrind_version()} stops at an instruction it does not know, in {illegal.group(1)} "
+                 f"of {os.path.basename(illegal.group(2))} (scenario {name}): a newer valgrind is needed")
     if result.returncode != 0 or not match:
         raise RuntimeError(f"callgrind failed for {name}: {result.stderr[-2000:]}")
     return int(match.group(1))
+
+
+def _valgrind_version() -> str:
+    return subprocess.run(["valgrind", "--version"], capture_output=True, text=True).stdout.strip()
 
 
 def _warm(name: str) -> None:
