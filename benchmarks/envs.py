@@ -94,17 +94,17 @@ class _Timed(gymnasium.Wrapper):
         super().__init__(env)
         self._folder, self._times = folder, []
 
-    def step(self, action):
+    def _timed(self, call, *args, **kwargs):
         start = time.perf_counter()
-        result = self.env.step(action)
+        result = call(*args, **kwargs)
         self._times.append(time.perf_counter() - start)
         return result
 
+    def step(self, action):
+        return self._timed(self.env.step, action)
+
     def reset(self, **kwargs):
-        start = time.perf_counter()
-        result = self.env.reset(**kwargs)
-        self._times.append(time.perf_counter() - start)
-        return result
+        return self._timed(self.env.reset, **kwargs)
 
     def close(self) -> None:
         np.save(os.path.join(self._folder, f"calls-{os.getpid()}.npy"), np.array(self._times))

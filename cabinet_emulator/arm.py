@@ -340,10 +340,10 @@ class Arm:
         the physics: the servo's states come from its Ruckig plan and the posture IK of every
         POSTURE_IK_TICKS-th tick from those states and the IK before it. So they are computed
         first, as ``tick()`` would, in compiled code too (``CartesianServo.sample_ahead``,
-        ``_servo_plan``), and the loop (``_servo_ticks``) runs the laws, the steps and the sensing. It leaves a tick to Python where it needs Python (a limit of the
-        law exceeded, constraint rows other than contacts, a joint near its speed limit; an IK
-        that fails ends the plan before its tick), and that tick is finished here as ``tick()``
-        would; tests/test_compiled.py checks that both give the same runs to the last bit."""
+        ``_servo_plan``), and the loop (``_servo_ticks``) runs the laws, the steps and the
+        sensing. It leaves a tick to Python where it needs Python (a limit of the law exceeded,
+        constraint rows other than contacts, a joint near its speed limit; an IK that fails ends
+        the plan before its tick), and that tick is finished here as ``tick()`` would; tests/test_compiled.py checks that both give the same runs to the last bit."""
         servo, controller, world, tracker = self._cartesian_servo, self.controller, self.world, self._tracker
         if count < 2 or self._motion is not None or not controller.follows_cartesian or not servo.moving:
             return 0

@@ -84,7 +84,9 @@ class Cabinet:
         self._owed: Optional[float] = None   # a synchronous motion's reply waits: its time limit [s]
         self._measured = np.zeros(STATE_LENGTH)
         self._measured_key = None
-        self._limits = [None, None, None, None]    # (settings key, JointLimits), then the Cartesian ones
+        # The motion limits last made, with the settings they were made from (_joint_limits).
+        self._joint_limits_made: tuple = (None, None)
+        self._cartesian_limits_made: tuple = (None, None)
 
     # -- life cycle -----------------------------------------------------------------------------
 
@@ -454,17 +456,18 @@ class Cabinet:
         # of a joint servo command (150 of 230 µs), which a servo stream sends a thousand times a second.
         s = self.settings
         key = (s.joint_velocity_rel, s.joint_acceleration_rel, s.joint_jerk_rel)
-        if self._limits[0] != key:
-            self._limits[0:2] = key, JointLimits.from_model(self.model, *key)
-        return self._limits[1]
+        if self._joint_limits_made[0] != key:
+            self._joint_limits_made = key, JointLimits.from_model(self.model, *key)
+        return self._joint_limits_made[1]
 
     def _cartesian_limits(self) -> CartesianLimits:
         s = self.settings
         key = (s.cartesian_velocity, s.cartesian_acceleration, s.cartesian_jerk)
-        if self._limits[2] != key:
-            self._limits[2:4] = key, CartesianLimits(s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
-                                                     (s.cartesian_jerk or 10.0 * s.cartesian_acceleration) / 1000.0)
-        return self._limits[3]
+        if self._cartesian_limits_made[0] != key:
+            self._cartesian_limits_made = key, CartesianLimits(
+                s.cartesian_velocity / 1000.0, s.cartesian_acceleration / 1000.0,
+                (s.cartesian_jerk or 10.0 * s.cartesian_acceleration) / 1000.0)
+        return self._cartesian_limits_made[1]
 
     def _servo(self) -> bool:
         servo = self.settings.control_interface == ControlInterface.SERVO

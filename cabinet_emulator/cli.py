@@ -101,7 +101,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--timestep", type=float, default=1e-3, help="control and physics period in s (default 0.001)")
     p.add_argument("--spin-us", type=float, default=None, metavar="MICROSECONDS",
                    help="after each reply, look for the next command this long before sleeping: a client "
-                        f"that exchanges back to back finds the daemon awake (default {DEFAULT_SPIN_US:g} with "
+                        f"that exchanges back to back finds the daemon awake (default {DEFAULT_SPIN_US:g} on "
                         "a machine with two CPUs or more, else 0: sleep at once)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
@@ -133,7 +133,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     if not 0 < args.timestep <= 0.01:
         parser().error("--timestep must be in (0, 0.01] s")
-    if args.spin_us is None:       # not given: spin only where it cannot take the client's CPU
+    if args.spin_us is None:       # not given: with one CPU a spin would take it from the client
         args.spin_us = DEFAULT_SPIN_US if spin_allowed() else 0.0
     if not (math.isfinite(args.spin_us) and 0 <= args.spin_us <= 1000):
         parser().error("--spin-us must be in [0, 1000] µs")

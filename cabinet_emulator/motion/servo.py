@@ -138,11 +138,14 @@ class CartesianServo:
         self._t += dt
         if was_at_goal:
             return None
-        if self._t >= self._duration:
-            self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
-        else:
-            self._state = self._trajectory.at_time(self._t)
+        self._state = self._state_at(self._t)
         return self._state[0], self._state[1]
+
+    def _state_at(self, t: float):
+        """The plan's Ruckig state at t (Ruckig's three lists), the target at rest from its end."""
+        if t >= self._duration:
+            return self._target.tolist(), [0.0] * 6, [0.0] * 6
+        return self._trajectory.at_time(t)
 
     def sample_ahead(self, dt: float, count: int, out: np.ndarray) -> int:
         """The states the next ``advance(dt)`` calls would give, while the servo moves, up to
@@ -155,14 +158,11 @@ class CartesianServo:
             self._profiles = _profile_arrays(trajectory, duration)
         if self._profiles is not None:
             return _sample_ahead(*self._profiles, t, dt, duration, self._target, count, out)
-        at_time, end, rows = trajectory.at_time, self._target.tolist() + [0.0] * 6, []
+        rows = []
         while len(rows) < count and t < duration:
             t += dt                      # accumulated as advance does, to the same times
-            if t >= duration:
-                rows.append(end)
-            else:
-                x, xd, _ = at_time(t)
-                rows.append(x + xd)
+            x, xd, _ = self._state_at(t)
+            rows.append(x + xd)
         if rows:
             out[:len(rows)] = rows
         return len(rows)
@@ -173,10 +173,7 @@ class CartesianServo:
             return
         for _ in range(ticks):
             self._t += dt
-        if self._t >= self._duration:
-            self._state = (self._target.tolist(), [0.0] * 6, [0.0] * 6)
-        else:
-            self._state = self._trajectory.at_time(self._t)
+        self._state = self._state_at(self._t)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
