@@ -97,7 +97,7 @@ class Seating:
         # depend on the set-ups before it, and episodes replay to the last digit.
         wrist = seat + self._arm.offset * direction
         seeds = [self._arm.elbow_seed(wrist, swivel) for swivel in SWIVELS]
-        collision, best = None, None
+        last, best = None, None
         for base_roll in rolls:
             for turn in (0.0, 90.0, 180.0, 270.0):
                 rotation = seat_rotation(direction, base_roll + turn)
@@ -106,30 +106,55 @@ class Seating:
                     q = self.model.ik(seat, rotation, seed, locked=(0, 1))
                     if q is None:
                         continue
-                    collision, margin = self._blocked(q, seat, rotation, direction, travel)
-                    if collision is not None:
+                    last = (q, rotation)
+                    margin = self._margin(q, seat, rotation, direction, travel, -math.inf if best is None else best[0])
+                    if margin is None:
                         continue
                     candidate = Seat(q, rotation, base_roll % 90.0)
                     if margin >= _PATH_MARGIN:
                         return candidate
-                    if best is None or margin > best[0]:
-                        best = (margin, candidate)
+                    best = (margin, candidate)
         if best is not None:
             self.base.place(seat, best[1].rotation, gap, friction)
             return best[1]
         what = f"roll {roll}°" if roll is not None else f"any roll of {list(ROLLS)}°"
-        raise Unreachable(collision or f"no joint solution within the limits seats the cube at {what}")
+        raise Unreachable(last and self._why(last, seat, rotation, direction, travel, gap, friction)
+                          or f"no joint solution within the limits seats the cube at {what}")
 
-    def _blocked(self, q, seat, rotation, direction, travel) -> tuple[Optional[str], float]:
-        """(why the arm cannot hold the cube at q and follow it out, or None; the smallest distance
-        (rad) of a joint from its limits on the way out)."""
-        collision = _singular(q) or self._collision(q) or self._path_blocked_at_points(q, seat, rotation, direction, travel)
-        if collision is not None:
-            return collision, -math.inf
-        # Both checks, not the stepped one alone: the points' check also looks for collisions, and
-        # taken alone the stepped one would admit seats the points' check refused for good reason
-        # (tried: polar 50°, azimuth 60° then got a seat that jams at 56 % of the way out).
-        return self._path_blocked_in_steps(q, seat, rotation, direction, travel)
+    def _why(self, last, seat, rotation, direction, travel, gap, friction) -> str:
+        """What blocked the ``last`` (q, rotation) candidate, the base left as it lies (at ``rotation``)."""
+        q, its_rotation = last
+        if its_rotation is not rotation:
+            self.base.place(seat, its_rotation, gap, friction)
+        try:
+            return self._blocked(q, seat, its_rotation, direction, travel)
+        finally:
+            if its_rotation is not rotation:
+                self.base.place(seat, rotation, gap, friction)
+
+    def _margin(self, q, seat, rotation, direction, travel, beat: float) -> Optional[float]:
+        """The way out's margin (rad, the smallest distance of a joint from its limits) of a seat
+        that qualifies and is taken over one of margin ``beat``; None for any other.
+
+        ``_blocked``'s checks with the costly ones last, so that a candidate that cannot be taken
+        costs little (a set-up where no seat keeps the preferred margin tries all 96): the way out
+        in steps gives up once its margin is no better than ``beat`` (margins only fall along
+        it); the points' check runs only for a seat that would be taken. Same seats as taking
+        every check of every candidate, measured to the bit."""
+        if _singular(q) or self._collision(q):
+            return None
+        blocked, margin = self._path_blocked_in_steps(q, seat, rotation, direction, travel, give_up=beat)
+        if blocked or margin <= beat or self._path_blocked_at_points(q, seat, rotation, direction, travel):
+            return None
+        return margin
+
+    def _blocked(self, q, seat, rotation, direction, travel) -> Optional[str]:
+        """Why the arm cannot hold the cube at q and follow it out, or None."""
+        # Both path checks, not the stepped one alone: the points' check also looks for collisions,
+        # and taken alone the stepped one would admit seats the points' check refused for good
+        # reason (tried: polar 50°, azimuth 60° then got a seat that jams at 56 % of the way out).
+        return _singular(q) or self._collision(q) or self._path_blocked_at_points(q, seat, rotation, direction, travel) \
+            or self._path_blocked_in_steps(q, seat, rotation, direction, travel)[0]
 
     def _path_blocked_at_points(self, q, seat, rotation, direction, travel) -> Optional[str]:
         for s in np.linspace(0.0, travel, _PATH_POINTS + 1)[1:]:
@@ -141,9 +166,13 @@ class Seating:
                 return f"{collision} {1000 * s:.0f} mm out of the seat"
         return None
 
-    def _path_blocked_in_steps(self, q, seat, rotation, direction, travel) -> tuple[Optional[str], float]:
+    def _path_blocked_in_steps(self, q, seat, rotation, direction, travel,
+                               give_up: float = -math.inf) -> tuple[Optional[str], float]:
         _, reached, margin = self.model.ik_along_line(seat, direction, travel, rotation, q, step=_PATH_STEP,
-                                                      tolerance=_PATH_TOLERANCE, max_jump=_PATH_JUMP)
+                                                      tolerance=_PATH_TOLERANCE, max_jump=_PATH_JUMP,
+                                                      give_up=give_up)
+        if margin <= give_up:
+            return None, margin
         if reached < travel:
             return f"the arm cannot follow the cube {1000 * reached:.0f} mm out of its seat", margin
         return None, margin

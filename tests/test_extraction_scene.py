@@ -131,6 +131,78 @@ def test_seats_do_not_depend_on_the_set_ups_solved_before(scene):
     np.testing.assert_array_equal(seating.solve(70.0, 50.0, None, 0.25e-3, 0.5).q, first)
 
 
+def _every_candidate_checked(seating, polar, azimuth, roll, gap, friction):
+    """The seat search as first written: every check of every candidate, in the order of the
+    candidates (the seat or Unreachable's message)."""
+    import cabinet_emulator.seating as module
+
+    direction = opening_direction(polar, azimuth)
+    seat, travel = seating.base.geometry["seat"], seating.base.travel + module._PATH_BEYOND
+    reason = seating._arm.check(seat, direction, travel)
+    if reason:
+        return reason
+    wrist = seat + seating._arm.offset * direction
+    seeds = [seating._arm.elbow_seed(wrist, swivel) for swivel in SWIVELS]
+    reason, best = None, None
+    for base_roll in module.ROLLS if roll is None else (roll,):
+        for turn in (0.0, 90.0, 180.0, 270.0):
+            rotation = seat_rotation(direction, base_roll + turn)
+            seating.base.place(seat, rotation, gap, friction)
+            for seed in seeds:
+                q = seating.model.ik(seat, rotation, seed, locked=(0, 1))
+                if q is None:
+                    continue
+                reason = seating._blocked(q, seat, rotation, direction, travel)
+                if reason is not None:
+                    continue
+                margin = seating._path_blocked_in_steps(q, seat, rotation, direction, travel)[1]
+                if margin >= module._PATH_MARGIN:
+                    return module.Seat(q, rotation, base_roll % 90.0)
+                if best is None or margin > best[0]:
+                    best = (margin, module.Seat(q, rotation, base_roll % 90.0))
+    if best is not None:
+        seating.base.place(seat, best[1].rotation, gap, friction)
+        return best[1]
+    return reason or "no joint solution"
+
+
+@pytest.mark.parametrize("seat, set_ups", [
+    # default seat: quick set-ups, ones where no seat keeps the preferred margin (all 96 candidates
+    # tried), a fixed roll
+    ((0.65, 0.0, 0.55), [(70, 50, None), (180, 0, None), (20, -30, None), (170, 0, None), (70, 0, None),
+                         (175, 40, None), (120, -60, 10.0), (150, 30, 33.0)]),
+    # a seat near the table: set-ups that no candidate seats, and why
+    ((0.65, 0.0, 0.15), [(120, -60, None), (120, 0, None), (60, 30, None), (100, 90, 0.0)]),
+])
+def test_the_seat_search_takes_what_checking_every_candidate_takes(seat, set_ups):
+    """The search skips the costly checks of candidates that cannot be taken; the seat, the base's
+    placement and an unreachable set-up's reason are those of checking everything, to the bit."""
+    world = World(RobotModel(), scene="extraction", seat=seat)
+    model = RobotModel()
+    model.set_tool(cube_tool())
+    seating = Seating(model, SlottedBase(world))
+    m = world.mj_model
+    placed = lambda: [a.copy() for a in (m.body_pos, m.body_quat, m.geom_pos, m.geom_size, m.geom_friction)]
+    unreachable = 0
+    for polar, azimuth, roll in set_ups:
+        expected = _every_candidate_checked(seating, polar, azimuth, roll, 0.25e-3, 0.5)
+        expected_placement = placed()
+        try:
+            got = seating.solve(polar, azimuth, roll, 0.25e-3, 0.5)
+        except Unreachable as reason:
+            got = str(reason)
+            unreachable += 1
+        if isinstance(expected, str):
+            assert got == expected, (polar, azimuth, roll)
+        else:
+            assert not isinstance(got, str), (polar, azimuth, roll, got)
+            assert got.q.tobytes() == expected.q.tobytes() and got.roll == expected.roll
+            np.testing.assert_array_equal(got.rotation, expected.rotation)
+        for a, b in zip(placed(), expected_placement):
+            np.testing.assert_array_equal(a, b)
+    assert unreachable >= (3 if seat[2] < 0.2 else 0)
+
+
 def test_bad_scene_options_are_refused():
     with pytest.raises(ValueError, match="unknown extraction scene option"):
         World(RobotModel(), scene="extraction", slot_depth=0.1)

@@ -270,6 +270,27 @@ def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
     assert np.linalg.norm(m.tcp_pose(q)[0] - (p + reached * out)) <= 1e-8
 
 
+def test_ik_along_a_line_gives_up_once_its_margin_is_no_better_than_asked():
+    m = RobotModel()
+    m.set_tool(make_tool())
+    q0 = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
+    p, R = m.tcp_pose(q0)
+    direction = np.array([0.0, 0.6, -0.8])
+    q_full, reached, margin = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
+    same = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002, give_up=margin - 1e-9)
+    assert same[1] == reached and same[2] == margin and same[0].tobytes() == q_full.tobytes()
+    # Asked for more than the whole line keeps, it stops at the first step whose margin is no better.
+    q, stopped, low = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002, give_up=margin + 0.05)
+    assert 0 < stopped < reached and low <= margin + 0.05
+    steps = round(stopped / 0.002)
+    q_part, _, low_part = m.ik_along_line(p, direction, stopped, R, q0, step=0.002)
+    # the same steps (their targets rounded differently: s·k/K instead of 0.1·k/50)
+    np.testing.assert_allclose(q, q_part, atol=1e-9)
+    assert low == pytest.approx(low_part, abs=1e-9)
+    if steps > 1:
+        assert m.ik_along_line(p, direction, stopped - 0.002, R, q0, step=0.002)[2] > margin + 0.05
+
+
 def test_ik_reports_unreachable_poses():
     m = RobotModel()
     assert m.ik(np.array([2.0, 0.0, 0.5]), np.eye(3), np.zeros(7), max_iterations=50) is None

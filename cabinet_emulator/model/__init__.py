@@ -181,15 +181,16 @@ class RobotModel:
         return q if converged else None
 
     def ik_along_line(self, start, direction, length: float, rotation, q_start, *, step: float,
-                      tolerance: float = 1e-8, max_jump: float = 0.5):
+                      tolerance: float = 1e-8, max_jump: float = 0.5, give_up: float = -np.inf):
         """How far (m, up to ``length``) the TCP can follow the straight line from ``start`` along
         the unit vector ``direction`` at ``rotation``, solved as a servo tracks it: IK in steps of
         at most ``step``, each seeded with the first-order prediction from the solutions before,
         to ``tolerance``, no joint moving more than ``max_jump`` rad in a step. Returns (q where it
         stopped, that distance, the smallest distance (rad) of a joint from its limits on the way).
-        One compiled call for the whole line."""
+        It stops early once that margin is ``give_up`` or less (for a caller who then has no use for
+        the rest). One compiled call for the whole line."""
         steps = max(1, int(np.ceil(length / step)))
         return _chain.ik_along_line(
             self.chain, self.tool, np.asarray(rotation, dtype=np.float64), np.asarray(start, dtype=np.float64),
             np.asarray(direction, dtype=np.float64), float(length), steps, np.asarray(q_start, dtype=np.float64),
-            self.q_min, self.q_max, float(tolerance) ** 2, self.unlocked, _MAX_IK_STEP, float(max_jump))
+            self.q_min, self.q_max, float(tolerance) ** 2, self.unlocked, _MAX_IK_STEP, float(max_jump), float(give_up))

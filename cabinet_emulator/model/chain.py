@@ -443,12 +443,12 @@ def ik(chain, tool, target_rotation, target_position, q_seed, q_min, q_max, tol_
 
 @jit
 def ik_along_line(chain, tool, rotation, start, direction, length, steps, q_start, q_min, q_max, tol2, locked,
-                  max_step, max_jump):
+                  max_step, max_jump, give_up):
     """Follow the TCP from ``start`` along ``direction`` for ``length`` (m) at a fixed rotation, in
     ``steps`` equal steps, each IK seeded with the first-order prediction from the two solutions
     before it (as a servo's tracking is). Returns (q where it stopped, how far (m) it got: ``length``
     when every step converged within ``max_jump`` (rad) of the last, the smallest distance (rad) of
-    any joint from its limits over the steps solved)."""
+    any joint from its limits over the steps solved), early once that margin is ``give_up`` or less."""
     n = q_start.shape[0]
     q, previous, seed, target = q_start.copy(), q_start.copy(), np.empty(n), np.empty(3)
     margin = np.inf
@@ -471,6 +471,8 @@ def ik_along_line(chain, tool, rotation, start, direction, length, steps, q_star
         q[:] = solution
         for i in range(n):
             margin = min(margin, q[i] - q_min[i], q_max[i] - q[i])
+        if margin <= give_up:
+            return q, s, margin
     return q, length, margin
 
 
