@@ -7,10 +7,10 @@
    sideways; each action a full step along the slot plus ±1 cm of noise across it, as the overlay
    study's extraction), beside bare ``mj_step`` of the same model from the same states: what the
    physics alone costs for the same simulated time. The ratio is the environment's overhead.
-2. AsyncVectorEnv with one and with two worker processes (one emulator each): total steps per
-   second and the scaling from one to two.
+2. AsyncVectorEnv with one and with two worker processes (one emulator each), stepped in
+   alternating blocks: total steps per second and the scaling from one to two.
 3. One reset (draw a set-up, seat the cube, place base and arm, configure the cabinet through the
-   client): median and range.
+   client): median, mean (a few set-ups cost many times the median) and range.
 """
 
 from __future__ import annotations
@@ -78,12 +78,14 @@ class _InContact(gymnasium.Wrapper):
         return self.env.reset(seed=seed, options={**CONTACT, **(options or {})})
 
 
-def _vector_actions(num_envs: int, in_contact: bool, rng):
-    """The actions of one vector step: uniform in the action box, or (in contact) the scripted
-    extraction of bench_steps along the set-up's slot, with noise across it."""
+def _vector_actions(num_envs: int, count: int, in_contact: bool, rng):
+    """``count`` vector steps' actions, drawn before the timing (a trainer's policy computes all of
+    a step's actions in one batched pass; drawing them one environment at a time here cost the
+    vector ≈ 0.07 ms per environment and step): uniform in the action box, or (in contact) the
+    scripted extraction of bench_steps along the set-up's slot, with noise across it."""
     if not in_contact:
-        return rng.uniform(-1, 1, size=(num_envs, 3)).astype(np.float32)
-    return np.concatenate([_actions(_CONTACT_DIRECTION, rng, 1) for _ in range(num_envs)])
+        return rng.uniform(-1, 1, size=(count, num_envs, 3)).astype(np.float32)
+    return _actions(_CONTACT_DIRECTION, rng, count * num_envs).reshape(count, num_envs, 3)
 
 
 class _Timed(gymnasium.Wrapper):
@@ -111,27 +113,47 @@ class _Timed(gymnasium.Wrapper):
         super().close()
 
 
-def bench_vector(num_envs: int, steps: int, seed: int = 0, in_contact: bool = False):
-    """Under AsyncVectorEnv, with uniform random actions in drawn set-ups (most episodes end in a
-    step or two at the force stop, so resets are half the work) or ``in_contact``: (env steps/s,
-    wall ms per vector step, the workers' mean ms per call, the mean ms of the slower worker's
-    call in each vector step: what lockstep waits for)."""
-    with tempfile.TemporaryDirectory() as folder:
-        wrappers = ([_InContact] if in_contact else []) + [functools.partial(_Timed, folder=folder)]
-        vector = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async", wrappers=wrappers)
-        rng = np.random.default_rng(seed)
+def bench_vector(steps: int, seed: int = 0, in_contact: bool = False, block: int = 25, warm_up: int = 30):
+    """AsyncVectorEnv with one and with two workers, both open and stepped in alternating blocks of
+    ``block`` vector steps (this VM's speed drifts by tens of per cent within minutes; measured one
+    after the other, the ratio reads the drift as much as the scaling). Uniform random actions in
+    drawn set-ups (most episodes end in a step or two at the force stop, so resets are half the
+    work) or ``in_contact``. Untimed first, ``warm_up`` vector steps: a worker's first calls of a
+    kind load their compiled code (up to 0.1 s), and lockstep makes the other wait for it. Per vector: (env steps/s, wall ms per vector step, the workers' mean ms
+    per call, the mean ms of the slower worker's call in each vector step: what lockstep waits for)."""
+    with tempfile.TemporaryDirectory() as root:
+        vectors, folders = [], []
         try:
-            vector.reset(seed=seed, options=CONTACT)
-            start = time.perf_counter()
-            for _ in range(steps):
-                vector.step(_vector_actions(num_envs, in_contact, rng))
-            elapsed = time.perf_counter() - start
+            for num_envs in (1, 2):
+                folders.append(os.path.join(root, str(num_envs)))
+                os.mkdir(folders[-1])
+                wrappers = ([_InContact] if in_contact else []) + [functools.partial(_Timed, folder=folders[-1])]
+                vectors.append(gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="async",
+                                                  wrappers=wrappers))
+                vectors[-1].reset(seed=seed, options=CONTACT)
+            actions = [_vector_actions(vector.num_envs, warm_up + steps, in_contact, np.random.default_rng(seed))
+                       for vector in vectors]
+            for vector, each in zip(vectors, actions):
+                for action in each[:warm_up]:
+                    vector.step(action)
+            elapsed = [0.0, 0.0]
+            for done in range(warm_up, warm_up + steps, block):
+                for i, vector in enumerate(vectors):
+                    start = time.perf_counter()
+                    for action in actions[i][done:done + block]:
+                        vector.step(action)
+                    elapsed[i] += time.perf_counter() - start
         finally:
-            vector.close()
-        # The workers' files (the probe environment make_vec builds in this process calls little).
-        calls = [np.load(os.path.join(folder, name)) for name in os.listdir(folder)]
-        calls = np.array([c[-steps:] for c in calls if len(c) > steps])
-    return num_envs * steps / elapsed, 1e3 * elapsed / steps, 1e3 * calls.mean(), 1e3 * calls.max(axis=0).mean()
+            for vector in vectors:
+                vector.close()
+        results = []
+        for vector, folder, seconds in zip(vectors, folders, elapsed):
+            # The workers' files (the probe environment make_vec builds in this process calls little).
+            calls = [np.load(os.path.join(folder, name)) for name in os.listdir(folder)]
+            calls = np.array([c[-steps:] for c in calls if len(c) > steps])
+            results.append((vector.num_envs * steps / seconds, 1e3 * seconds / steps, 1e3 * calls.mean(),
+                            1e3 * calls.max(axis=0).mean()))
+    return results
 
 
 def bench_reset(count: int, seed: int = 0):
@@ -160,16 +182,18 @@ def main() -> None:
     rows.append(("  env ÷ bare physics cost", f"{np.median(bare_rates / env_rates):.2f}×", ""))
     rows.append(("  real-time factor", f"{np.median(env_rates) / 15:.1f}×", "≥ 20×"))
     for in_contact, workload in ((False, "random actions, drawn set-ups"), (True, "in contact, scripted")):
-        one, _, _, _ = bench_vector(1, steps // 3, in_contact=in_contact)
-        two, wall, mean, slower = bench_vector(2, steps // 3, in_contact=in_contact)
+        (one, _, _, _), (two, wall, mean, slower) = bench_vector(steps // 3, in_contact=in_contact)
         rows.append((f"AsyncVectorEnv, {workload}: 1 worker (steps/s)", f"{one:.0f}", ""))
         rows.append(("  2 workers (steps/s)", f"{two:.0f}", ""))
         rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×" if not in_contact else ""))
         rows.append(("  2 workers: a worker's call / the slower's / vector step (ms)",
                      f"{mean:.2f} / {slower:.2f} / {wall:.2f}", ""))
+        # What lockstep alone allows, were the vector free and the calls no slower than with two:
+        # each vector step waits for the slower of two calls drawn from this distribution.
+        rows.append(("  lockstep's bound, 2 × call ÷ slower call", f"{2 * mean / slower:.2f}×", ""))
     resets = bench_reset(20 if args.quick else 100)
-    rows.append(("reset (ms), median (min-max)", f"{1000 * np.median(resets):.1f} "
-                 f"({1000 * resets.min():.1f}-{1000 * resets.max():.1f})", ""))
+    rows.append(("reset (ms), median / mean (min-max)", f"{1000 * np.median(resets):.1f} / "
+                 f"{1000 * resets.mean():.1f} ({1000 * resets.min():.1f}-{1000 * resets.max():.1f})", ""))
     width = max(len(r[0]) for r in rows)
     print(f"{'figure':<{width}}  {'measured':>22}  goal")
     for name, value, goal in rows:
