@@ -182,15 +182,18 @@ def main() -> None:
     rows.append(("  env ÷ bare physics cost", f"{np.median(bare_rates / env_rates):.2f}×", ""))
     rows.append(("  real-time factor", f"{np.median(env_rates) / 15:.1f}×", "≥ 20×"))
     for in_contact, workload in ((False, "random actions, drawn set-ups"), (True, "in contact, scripted")):
-        (one, _, _, _), (two, wall, mean, slower) = bench_vector(steps // 3, in_contact=in_contact)
+        (one, wall_1, call_1, _), (two, wall, mean, slower) = bench_vector(steps // 3, in_contact=in_contact)
         rows.append((f"AsyncVectorEnv, {workload}: 1 worker (steps/s)", f"{one:.0f}", ""))
         rows.append(("  2 workers (steps/s)", f"{two:.0f}", ""))
-        rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×" if not in_contact else ""))
+        rows.append(("  scaling 1 → 2 workers", f"{two / one:.2f}×", "≥ 1.8×"))
+        rows.append(("  1 worker: its call / vector step (ms)", f"{call_1:.2f} / {wall_1:.2f}", ""))
         rows.append(("  2 workers: a worker's call / the slower's / vector step (ms)",
                      f"{mean:.2f} / {slower:.2f} / {wall:.2f}", ""))
-        # What lockstep alone allows, were the vector free and the calls no slower than with two:
-        # each vector step waits for the slower of two calls drawn from this distribution.
-        rows.append(("  lockstep's bound, 2 × call ÷ slower call", f"{2 * mean / slower:.2f}×", ""))
+        # Where the second worker's vector step is longer than the first's: waiting for the slower
+        # of two calls, the calls themselves slower with two running, the vector's own work.
+        rows.append(("  2 workers' vector step − 1's = lockstep + calls + vector (ms)",
+                     f"{wall - wall_1:.2f} = {slower - mean:.2f} + {mean - call_1:.2f} + "
+                     f"{(wall - slower) - (wall_1 - call_1):.2f}", "≤ " + f"{2 * wall_1 / 1.8 - wall_1:.2f}"))
     resets = bench_reset(20 if args.quick else 100)
     rows.append(("reset (ms), median / mean (min-max)", f"{1000 * np.median(resets):.1f} / "
                  f"{1000 * resets.mean():.1f} ({1000 * resets.min():.1f}-{1000 * resets.max():.1f})", ""))
