@@ -334,18 +334,21 @@ class Arm:
             count -= done
 
     def _loop_servo_ticks(self, count: int) -> int:
-        """Up to ``count`` ticks of a moving Cartesian servo under a law that follows the TCP in one
-        compiled call, with MuJoCo's step called from there (``native``); returns how many ran (0:
-        none could, the caller ticks). Nothing a servo tick computes before its law depends on
-        the physics: the servo's states come from its Ruckig plan and the posture IK of every
-        POSTURE_IK_TICKS-th tick from those states and the IK before it. So they are computed
-        first, as ``tick()`` would, in compiled code too (``CartesianServo.sample_ahead``,
-        ``_servo_plan``), and the loop (``_servo_ticks``) runs the laws, the steps and the
-        sensing. It leaves a tick to Python where it needs Python (a limit of the law exceeded,
-        constraint rows other than contacts, a joint near its speed limit; an IK that fails ends
-        the plan before its tick), and that tick is finished here as ``tick()`` would; tests/test_compiled.py checks that both give the same runs to the last bit."""
+        """Up to ``count`` ticks of a Cartesian servo (moving, or resting at its target between two
+        targets of a stream) under a law that follows the TCP in one compiled call, with MuJoCo's
+        step called from there (``native``); returns how many ran (0: none could, the caller
+        ticks). Nothing a servo tick computes before its law depends on the physics: the servo's
+        states come from its Ruckig plan and the posture IK of every POSTURE_IK_TICKS-th tick from
+        those states and the IK before it. So they are computed first, as ``tick()`` would, in
+        compiled code too (``CartesianServo.sample_ahead``, ``_servo_plan``), and the loop
+        (``_servo_ticks``) runs the laws, the steps and the sensing. It leaves a tick to Python
+        where it needs Python (a limit of the law exceeded, constraint rows other than contacts, a
+        joint near its speed limit; an IK that fails ends the plan before its tick), and that tick
+        is finished here as ``tick()`` would; tests/test_compiled.py checks that both give the
+        same runs to the last bit."""
         servo, controller, world, tracker = self._cartesian_servo, self.controller, self.world, self._tracker
-        if count < 2 or self._motion is not None or not controller.follows_cartesian or not servo.moving:
+        if count < 2 or self._motion is not None or not controller.follows_cartesian or \
+                not (servo.moving or servo.resting):
             return 0
         stepping = world.compiled_stepping()
         if stepping is None:

@@ -92,12 +92,13 @@ def test_numba_finds_a_place_for_this_checkout():
     assert jit._numba_finds_a_place()
 
 
-def _servo_tick_run(mode: str):
+def _servo_tick_run(mode: str, step: float = 1.0):
     """A hash of the slot's extraction (benchmarks/scenarios.py) and of an extraction episode with
     the Lissajous overlay and the force filter (iiwa_envs), ticked by the general tick only
     (``mode`` "general"), also by Arm's one-call servo tick ("servo tick"), or also by its
     compiled loop over servo ticks ("loop", as the emulator runs); and how many ticks each of the
-    last two took, and how many ran."""
+    last two took, and how many ran. The episode's actions are ``step`` of a full step along the
+    slot (a short one reaches its target early in the step, and the servo rests there)."""
     import hashlib
     import sys
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -133,7 +134,7 @@ def _servo_tick_run(mode: str):
     choosing(env.unwrapped.cell.emulator.arm)
     before = clock.ticks
     for _ in range(12):
-        observation, *_ = env.step(full_length_step(env.unwrapped.frame.opening_direction))
+        observation, *_ = env.step(step * full_length_step(env.unwrapped.frame.opening_direction))
         digest.update(observation.tobytes())
     ticks = cabinet.clock.ticks + clock.ticks - before
     env.close()
@@ -148,6 +149,15 @@ def test_the_servo_tick_and_the_compiled_loop_are_the_general_tick_to_the_last_b
     assert fast[1]["servo tick"] > 0.5 * fast[2], f"the servo tick took {fast[1]} of {fast[2]} ticks"
     assert loop[1]["loop"] > 0.5 * loop[2], f"the loop took {loop[1]} of {loop[2]} ticks"
     assert fast[0] == general[0]
+    assert loop[0] == general[0]
+
+
+def test_the_compiled_loop_also_runs_a_servo_resting_at_its_target_as_the_general_tick():
+    """Steps of a tenth of a full one: the servo reaches each target within a third of the step
+    and rests there for the rest; the loop takes those ticks too (they were left to the general
+    tick, 6 % of a learning run's ticks at ten times the cost), to the last bit."""
+    general, loop = _servo_tick_run("general", step=0.1), _servo_tick_run("loop", step=0.1)
+    assert loop[1]["loop"] > 0.95 * loop[2], f"the loop took {loop[1]} of {loop[2]} ticks"
     assert loop[0] == general[0]
 
 

@@ -388,6 +388,20 @@ def test_cartesian_servo_samples_ahead_what_it_would_step_to_the_bit():
         assert (servo._t, list(servo._state)) == stepped, step
         servo.reference = servo.reference_at(*servo._state[:2])
     assert compiled == 150
+    # At its target the servo rests: every row is the state its reference was made of, and
+    # skipping moves the time on and leaves the state, as advance does.
+    while not servo.at_goal:
+        servo.step(DT)
+    rested = servo._state
+    assert servo.resting and servo.advance(DT) is None and servo._state is rested
+    assert servo.sample_ahead(DT, 40, out) == 40
+    assert out[:40].tolist() == [rested[0] + rested[1]] * 40 and rested[1] == [0.0] * 6
+    np.testing.assert_array_equal(servo.reference_at(*rested[:2]).rotation, servo.reference.rotation)
+    t = servo._t
+    for _ in range(40):
+        t += DT
+    servo.skip(DT, 40)
+    assert servo._state is rested and servo._t == t
 
 
 def test_the_compiled_sampling_of_ruckig_plans_is_ruckigs_own_to_the_bit():

@@ -130,6 +130,12 @@ class CartesianServo:
         """A target is set and not reached yet: the reference changes with the next step."""
         return self._trajectory is not None and self._t < self._duration
 
+    @property
+    def resting(self) -> bool:
+        """A target is set and reached: the state and the reference stay as they are (``advance``
+        gives None) until the next target."""
+        return self._trajectory is not None and self._t >= self._duration
+
     def advance(self, dt: float):
         """Move the plan on by dt: the new Ruckig state (position and rotation vector, their
         rates: two lists of 6), or None when resting at the target (the reference stays). The
@@ -149,11 +155,15 @@ class CartesianServo:
 
     def sample_ahead(self, dt: float, count: int, out: np.ndarray) -> int:
         """The states the next ``advance(dt)`` calls would give, while the servo moves, up to
-        ``count`` of them, into the rows of ``out`` (x then ẋ, 12 values); returns how many. The
+        ``count`` of them, into the rows of ``out`` (x then ẋ, 12 values); returns how many. When
+        it rests, ``count`` rows of the state it rests in (the one its reference was made of). The
         servo itself does not move: ``skip`` moves it on by the ticks that were run."""
         trajectory, duration, t = self._trajectory, self._duration, self._t
         if trajectory is None:
             return 0
+        if t >= duration:
+            out[:count, :6], out[:count, 6:] = self._state[0], self._state[1]
+            return count
         if self._profiles is _UNREAD:
             self._profiles = _profile_arrays(trajectory, duration)
         if self._profiles is not None:
@@ -168,12 +178,14 @@ class CartesianServo:
         return len(rows)
 
     def skip(self, dt: float, ticks: int) -> None:
-        """``ticks`` calls of ``advance(dt)`` while moving, without their states but the last."""
+        """``ticks`` calls of ``advance(dt)``, without their states but the last."""
         if ticks == 0:
             return
+        resting = self._t >= self._duration
         for _ in range(ticks):
             self._t += dt
-        self._state = self._state_at(self._t)
+        if not resting:          # a resting servo's state stays, as advance leaves it
+            self._state = self._state_at(self._t)
 
     def step(self, dt: float) -> CartesianReference:
         if self._trajectory is not None:
