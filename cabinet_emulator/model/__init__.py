@@ -47,6 +47,13 @@ HOME = np.radians([0.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0])
 
 # Largest joint change of one IK iteration (rad).
 _MAX_IK_STEP = 0.5
+_EYE3 = np.eye(3)
+
+
+def _determinant(m) -> float:
+    """det of a 3×3 matrix given as rows of floats."""
+    (a, b, c), (d, e, f), (g, h, i) = m
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 class RobotModel:
@@ -106,7 +113,10 @@ class RobotModel:
         if T.shape != (4, 4):
             raise ValueError("T_flange_tcp must be a 4x4 homogeneous transform")
         R = T[:3, :3]
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+        # np.allclose(RᵀR, I, atol=1e-9)'s test written out, and det(R) ≥ 0 (allclose and det cost
+        # 45 µs, and every reset of a learning environment attaches its tool).
+        if T_flange_tcp is not None and not ((np.abs(R.T @ R - _EYE3) <= 1e-9 + 1e-5 * _EYE3).all()
+                                             and _determinant(R.tolist()) >= 0):
             raise ValueError("T_flange_tcp rotation is not a proper rotation matrix")
         self._T_flange_tcp = T
         placement = self._flange_in_joint * pin.SE3(R, T[:3, 3])
