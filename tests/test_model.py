@@ -243,12 +243,17 @@ def test_ik_from_the_previous_tick_takes_one_or_two_iterations():
         assert q is not None and m.last_ik_iterations <= 2
 
 
-def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
+def _a_line():
+    """(model with a tool, start joints, the TCP pose there, a direction to follow from it)."""
     m = RobotModel()
     m.set_tool(make_tool())
     q0 = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
     p, R = m.tcp_pose(q0)
-    direction = np.array([0.0, 0.6, -0.8])
+    return m, q0, p, R, np.array([0.0, 0.6, -0.8])
+
+
+def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
+    m, q0, p, R, direction = _a_line()
     q, reached, margin = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
     assert reached == 0.1
     p_end, R_end = m.tcp_pose(q)
@@ -271,11 +276,7 @@ def test_ik_along_a_line_follows_it_to_its_end_or_says_where_it_stops():
 
 
 def test_ik_along_a_line_gives_up_once_its_margin_is_no_better_than_asked():
-    m = RobotModel()
-    m.set_tool(make_tool())
-    q0 = np.array([0.1, 0.6, -0.1, -1.2, 0.2, 1.0, 0.3])
-    p, R = m.tcp_pose(q0)
-    direction = np.array([0.0, 0.6, -0.8])
+    m, q0, p, R, direction = _a_line()
     q_full, reached, margin = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002)
     same = m.ik_along_line(p, direction, 0.1, R, q0, step=0.002, give_up=margin - 1e-9)
     assert same[1] == reached and same[2] == margin and same[0].tobytes() == q_full.tobytes()
