@@ -117,10 +117,11 @@ def bench_vector(steps: int, seed: int = 0, in_contact: bool = False, block: int
     """AsyncVectorEnv with one and with two workers, both open and stepped in alternating blocks of
     ``block`` vector steps (this VM's speed drifts by tens of per cent within minutes; measured one
     after the other, the ratio reads the drift as much as the scaling). Uniform random actions in
-    drawn set-ups (most episodes end in a step or two at the force stop, so resets are half the
-    work) or ``in_contact``. Untimed first, ``warm_up`` vector steps: a worker's first calls of a
-    kind load their compiled code (up to 0.1 s), and lockstep makes the other wait for it. Per vector: (env steps/s, wall ms per vector step, the workers' mean ms
-    per call, the mean ms of the slower worker's call in each vector step: what lockstep waits for)."""
+    drawn set-ups (most episodes end in a step or two at the force stop, so two calls in five are
+    resets) or ``in_contact``. Untimed first, ``warm_up`` vector steps: a worker's first calls of a
+    kind load their compiled code (up to 0.1 s), and lockstep makes the other wait for it. Per
+    vector: (env steps/s, wall ms per vector step, the workers' mean ms per call, the mean ms of the
+    slower worker's call in each vector step: what lockstep waits for)."""
     with tempfile.TemporaryDirectory() as root:
         vectors, folders = [], []
         try:
