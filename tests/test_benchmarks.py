@@ -56,3 +56,16 @@ def test_poll_placements_pin_to_cpus_this_process_may_use():
     for _name, client_cpu, peer_cpu in places[1:]:
         assert {client_cpu, peer_cpu} <= allowed
     assert len(places) == (3 if len(allowed) > 1 else 2)
+
+
+def test_the_vector_benchmark_times_every_worker_call_of_both_vectors_in_alternating_blocks():
+    spec = importlib.util.spec_from_file_location("benchmark_envs", os.path.join(_BENCHMARKS, "envs.py"))
+    envs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(envs)
+    actions = envs._vector_actions(2, 5, True, __import__("numpy").random.default_rng(0))
+    assert actions.shape == (5, 2, 3) and (abs(actions) <= 1).all()
+    one, two = envs.bench_vector(4, in_contact=True, block=2, warm_up=1)
+    for rate, wall, call, slower in (one, two):
+        # a vector step waits for its slower call, which is no shorter than the mean call
+        assert rate > 0 and wall >= slower >= call > 0
+    assert one[1] == pytest.approx(1e3 / one[0]) and two[1] == pytest.approx(2e3 / two[0])
