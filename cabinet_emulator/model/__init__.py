@@ -47,13 +47,22 @@ HOME = np.radians([0.0, 30.0, 0.0, -90.0, 0.0, 60.0, 0.0])
 
 # Largest joint change of one IK iteration (rad).
 _MAX_IK_STEP = 0.5
-_EYE3 = np.eye(3)
 
 
-def _determinant(m) -> float:
-    """det of a 3×3 matrix given as rows of floats."""
-    (a, b, c), (d, e, f), (g, h, i) = m
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+def is_rotation(rows, tolerance: float = 1e-6, unit_tolerance: float | None = None) -> bool:
+    """Whether a 3×3 matrix (rows of floats) is a proper rotation: finite, its columns' dot
+    products within ``tolerance`` of 0 and within ``unit_tolerance`` (default: the same) of 1, and
+    right-handed. In plain floats: numpy's matrix products, ``allclose`` and determinant cost ten
+    times as much on a 3×3, and a servo target is checked at every step, a tool at every reset."""
+    unit = tolerance if unit_tolerance is None else unit_tolerance
+    columns = tuple(zip(*rows))
+    for j in range(3):
+        for k in range(j, 3):
+            dot = columns[j][0] * columns[k][0] + columns[j][1] * columns[k][1] + columns[j][2] * columns[k][2]
+            if not abs(dot - (1.0 if j == k else 0.0)) <= (unit if j == k else tolerance):   # NaN and ∞ fail
+                return False
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) >= 0
 
 
 class RobotModel:
@@ -113,10 +122,8 @@ class RobotModel:
         if T.shape != (4, 4):
             raise ValueError("T_flange_tcp must be a 4x4 homogeneous transform")
         R = T[:3, :3]
-        # np.allclose(RᵀR, I, atol=1e-9)'s test written out, and det(R) ≥ 0 (allclose and det cost
-        # 45 µs, and every reset of a learning environment attaches its tool).
-        if T_flange_tcp is not None and not ((np.abs(R.T @ R - _EYE3) <= 1e-9 + 1e-5 * _EYE3).all()
-                                             and _determinant(R.tolist()) >= 0):
+        # The tolerances of np.allclose(RᵀR, I, atol=1e-9), which this check replaced.
+        if T_flange_tcp is not None and not is_rotation(R.tolist(), 1e-9, 1e-9 + 1e-5):
             raise ValueError("T_flange_tcp rotation is not a proper rotation matrix")
         self._T_flange_tcp = T
         placement = self._flange_in_joint * pin.SE3(R, T[:3, 3])

@@ -8,7 +8,7 @@ from typing import NamedTuple, Optional, Protocol
 
 import numpy as np
 
-
+from ..model import is_rotation
 
 N_AXES = 7
 
@@ -178,19 +178,6 @@ def _vector(values, length: int, name: str) -> np.ndarray:
 
 def _rotation(value, name: str) -> np.ndarray:
     r = np.array(value, dtype=np.float64)
-    if r.shape != (3, 3) or not _is_rotation(r.tolist()):
+    if r.shape != (3, 3) or not is_rotation(r.tolist()):
         raise InvalidMotionParameter(f"{name} must be a finite 3×3 rotation matrix")
     return r
-
-
-def _is_rotation(rows) -> bool:
-    """Finite, orthonormal to 1e-6 and right-handed, in plain floats (numpy's matrix products and
-    determinant cost ten times as much on a 3×3, and a servo target is checked at every step)."""
-    columns = tuple(zip(*rows))
-    for j in range(3):
-        for k in range(j, 3):
-            dot = columns[j][0] * columns[k][0] + columns[j][1] * columns[k][1] + columns[j][2] * columns[k][2]
-            if not abs(dot - (1.0 if j == k else 0.0)) <= 1e-6:   # NaN and infinity fail here too
-                return False
-    (a, b, c), (d, e, f), (g, h, i) = rows
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) >= 0
